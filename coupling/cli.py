@@ -16,6 +16,7 @@ the value, with no traceback, and exits with :data:`dem.errors.EXIT_INPUT_ERROR`
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from collections.abc import Sequence
@@ -99,7 +100,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     fclib.add_argument("--max-iter", type=int, default=10000, help="sweep cap (default 10000)")
     fclib.set_defaults(handler=_fclib)
+    for module in _COMMAND_MODULES:
+        importlib.import_module(module).register(commands)
     return parser
+
+
+#: Modules that add their own subcommand: each has ``register(commands)``, which adds a
+#: parser to the argparse sub-parsers ``commands`` and sets its ``handler`` (a function of
+#: the parsed arguments returning the exit code). Their top level imports nothing heavy.
+_COMMAND_MODULES: tuple[str, ...] = ()
 
 
 def _case_arguments(parser: argparse.ArgumentParser) -> None:
