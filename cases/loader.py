@@ -25,6 +25,7 @@ from cases.schema import (
     AirSpec,
     BoxSpec,
     CaseSpec,
+    CompareSpec,
     ContactLawsSpec,
     DetectionSpec,
     HeatSpec,
@@ -73,6 +74,7 @@ class Case:
     heat: HeatSpec
     run: RunSpec
     output: OutputSpec
+    compare: CompareSpec
     resolved: dict
     source: Path | None = None
 
@@ -186,6 +188,7 @@ def _validate(raw: dict, source: Path | None) -> Case:
         "heat",
         "run",
         "output",
+        "compare",
     ):
         _section(raw, section, SECTIONS[section][0], resolved, dim)
     if "punch" in raw:
@@ -376,6 +379,7 @@ def _typed(resolved: dict, source: Path | None) -> Case:
         heat=build(HeatSpec, resolved["heat"]),
         run=build(RunSpec, resolved["run"]),
         output=build(OutputSpec, resolved["output"]),
+        compare=build(CompareSpec, resolved["compare"]),
         resolved=resolved,
         source=source,
     )

@@ -21,6 +21,7 @@ __all__ = [
     "AirSpec",
     "BoxSpec",
     "CaseSpec",
+    "CompareSpec",
     "ContactLawsSpec",
     "DetectionSpec",
     "HeatSpec",
@@ -373,6 +374,34 @@ class OutputSpec:
     vtu: bool = key(True, doc="write the VTU/PVD series of particles and contacts")
 
 
+@dataclass(frozen=True, kw_only=True)
+class CompareSpec:
+    mesh_size: float = key(
+        0.0, unit="m", check=nonnegative, doc="FEM element size (0: two mean particle diameters)"
+    )
+    element_order: int = key(1, doc="FEM Lagrange element order", check=one_of(1, 2))
+    width: float = key(
+        0.0, unit="m", check=nonnegative,
+        doc="coarse-graining cell of the homogenisation (0: four mean particle diameters)",
+    )  # fmt: skip
+    relative_l2: float = key(
+        1.0, unit="-", check=positive,
+        doc="tolerance on the final relative L2 error of θ, DEM field coarse-grained onto the mesh",
+    )  # fmt: skip
+    relative_linf: float = key(
+        1.0, unit="-", check=positive,
+        doc="tolerance on the final relative L∞ error of θ, DEM field coarse-grained onto the mesh",
+    )  # fmt: skip
+    mean_absolute: float = key(
+        0.05, unit="-", check=positive,
+        doc="tolerance on the final mean |Δθ| at the particle centres",
+    )  # fmt: skip
+    punch_heat: float = key(
+        0.5, unit="-", check=positive,
+        doc="tolerance on |Q_FEM − Q_DEM| / Q_DEM, the heat delivered by the punch over the window",
+    )  # fmt: skip
+
+
 #: Section name → (spec class, whether the section is required, what it describes).
 SECTIONS: dict[str, tuple[type, bool, str]] = {
     "case": (CaseSpec, True, "identity of the case"),
@@ -391,6 +420,7 @@ SECTIONS: dict[str, tuple[type, bool, str]] = {
     "heat": (HeatSpec, False, "thermal model (read by the thermal stage)"),
     "run": (RunSpec, False, "the run"),
     "output": (OutputSpec, False, "what a run writes"),
+    "compare": (CompareSpec, False, "the DEM–FEM comparison: FEM mesh, homogenisation, tolerances"),
 }
 
 
