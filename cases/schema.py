@@ -114,6 +114,9 @@ class CaseSpec:
     dim: int = key(doc="2 (monolayer of spheres, centres in a plane) or 3", check=one_of(2, 3))
     description: str = key("", doc="free text")
     seed: int = key(0, doc="seed of every random draw of the case (packing, …)", check=nonnegative)
+    smoke: list = key(
+        [], doc="overrides (\"section.key=value\") that make the case's small smoke size (`--smoke`)"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -123,12 +123,21 @@ def _case_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override a case key, e.g. --set particles.count=200 (repeatable)",
     )
+    parser.add_argument(
+        "--smoke",
+        action="store_true",
+        help="the case's small smoke size (its case.smoke overrides, before any --set)",
+    )
 
 
 def _load(args: argparse.Namespace):
     from cases import case_path, load_case
 
-    return load_case(case_path(args.case), args.overrides)
+    path = case_path(args.case)
+    overrides = list(args.overrides)
+    if args.smoke:
+        overrides = [*load_case(path).case.smoke, *overrides]
+    return load_case(path, overrides)
 
 
 def _list(args: argparse.Namespace) -> int:
