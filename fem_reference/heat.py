@@ -116,6 +116,12 @@ class HeatProblem:
         The mesh is the meridian half-plane (r, z), r = x[0] ≥ 0, of a body of revolution:
         every integral carries 2πr (volumes in m³, heat flows in W). The axis needs no
         condition (the weight vanishes there).
+    lumped_capacity : bool
+        Row-sum lumping of the capacity matrix (P1 only: P2's vertex rows sum to zero).
+        Where a step's diffusion length √(KΔt/C) is far below the element size, the
+        consistent P1 capacity undershoots next to a suddenly heated boundary (tens of
+        kelvin on the punch case); the lumped one keeps the discrete maximum principle
+        (with the acute meshes gmsh makes). The stored heat is ∫CT either way.
 
     Raises
     ------
@@ -136,9 +142,14 @@ class HeatProblem:
         boundary_conditions: Mapping[str, BoundaryCondition] | None = None,
         order: int = 1,
         axisymmetric: bool = False,
+        lumped_capacity: bool = False,
     ) -> None:
         if order not in (1, 2):
             raise InputError("order", order, "must be 1 (P1) or 2 (P2)")
+        if lumped_capacity and order != 1:
+            raise InputError(
+                "lumped_capacity", lumped_capacity, "needs P1 elements (P2's vertex rows sum to 0)"
+            )
         element = _ELEMENTS.get((type(mesh), order))
         if element is None:
             raise InputError(
@@ -170,6 +181,9 @@ class HeatProblem:
         )
         self.mass = forms.capacity.assemble(basis, capacity=capacity_q, weight=weight)
         n = basis.N
+        if lumped_capacity:
+            self.mass = sp.diags(self.mass @ np.ones(n))
+        self.lumped_capacity = lumped_capacity
         self.convection_matrix = sp.csr_matrix((n, n))
         self.convection_vector = np.zeros(n)  # ∫ h_a φ_i: the convective heat rate is −this·T
         self.air_load = np.zeros(n)

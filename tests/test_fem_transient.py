@@ -215,3 +215,32 @@ def test_reaction_heat_flow_of_a_steady_conduction_equals_the_flux_through_the_o
     # reaction is the discrete flux, exact for the linear profile P2 represents.
     assert solver.rates["left"] == pytest.approx(300.0, rel=1e-9)
     assert solver.rates["right"] == pytest.approx(-300.0, rel=1e-9)
+
+
+# ---------------------------------------------------------------- lumped capacity
+def test_lumped_capacity_keeps_the_maximum_principle_where_the_consistent_one_undershoots():
+    # A strip at 0 K whose left end is suddenly held at 1 K, with a step whose diffusion
+    # length √(KΔt/C) = 0.01 is a tenth of the element size: the consistent P1 capacity
+    # sends the first interior nodes below 0 (the classical Δt > h²C/(6K) lower bound of
+    # the backward-Euler maximum principle), the lumped one keeps every node in [0, 1].
+    mesh = strip(1.0, 0.1, 10, 1)
+    conditions = {"left": ImposedTemperature(1.0)}
+    lowest = {}
+    for lumped in (False, True):
+        problem = HeatProblem(mesh, 1.0, capacity=1.0, boundary_conditions=conditions,
+                              lumped_capacity=lumped)  # fmt: skip
+        solver = TransientSolver(problem, 1e-4, theta=1.0, initial=np.zeros(problem.n_dofs))
+        solver.step()
+        lowest[lumped] = solver.temperature.min()
+        assert solver.temperature.max() <= 1.0 + 1e-12
+        # The stored heat is ∫CT either way: the capacity vectors are the same row sums.
+        assert np.isclose(problem.capacity_vector.sum(), 0.1)
+    assert lowest[False] < -1e-3  # measured −0.0072: the undershoot is real
+    assert lowest[True] >= -1e-12  # round-off
+
+
+def test_lumped_capacity_is_refused_for_p2():
+    from dem.errors import InputError
+
+    with pytest.raises(InputError, match="lumped_capacity"):
+        HeatProblem(strip(1.0, 0.1, 4, 1), 1.0, order=2, lumped_capacity=True)
