@@ -38,6 +38,7 @@ __all__ = [
     "BoundaryConductance",
     "ContinuumFields",
     "boundary_conductance",
+    "coarse_grain",
     "homogenise",
     "virtual_conductivity",
 ]
@@ -86,11 +87,11 @@ def homogenise(
     width : cell side [m], > 0
     """
     if not (np.isfinite(width) and width > 0):
-        raise InputError("comparison.width", width, "must be a positive length [m]")
+        raise InputError("compare.width", width, "must be a positive length [m]")
     dim = scene.dim
     shape = tuple(int(max(1, np.ceil(extent / width - 1e-9))) for extent in scene.box)
     if np.prod(shape) > 10**7:
-        raise InputError("comparison.width", width, f"gives {int(np.prod(shape))} cells, too many")
+        raise InputError("compare.width", width, f"gives {int(np.prod(shape))} cells, too many")
     volume = width**dim
     bodies = scene.bodies
     index = _cells(bodies.position, width, shape)
@@ -117,6 +118,49 @@ def homogenise(
         for b in range(dim):
             conductivity[..., a, b] = per_cell(h * branch[:, a] * branch[:, b], where) / volume
     return ContinuumFields(width, shape, conductivity, capacity, air, porosity, particles)
+
+
+def coarse_grain(
+    points: np.ndarray,
+    values: np.ndarray,
+    weights: np.ndarray,
+    at: np.ndarray,
+    width: float,
+) -> np.ndarray:
+    """A particle field averaged onto points (e.g. the FEM nodes):
+
+        f(x) = Σ_i w_i k(|x − x_i|) f_i / Σ_i w_i k(|x − x_i|),   k(r) = exp(−r²/(2σ²)),
+
+    with σ = width/√12, the standard deviation of a grid cell of side ``width`` along each
+    axis, so that the field is smoothed as much as the homogenised K, C and h_a are, and k
+    cut off at 3σ. With ``weights`` the heat capacities m_i c_p,i, f is the temperature of
+    the heat held near x. A point with no particle within 3σ (beyond the packing's edge)
+    takes its nearest particle's value.
+
+    Parameters
+    ----------
+    points : (N, d) particle centres [m]
+    values : (N,) the field at the particles
+    weights : (N,) weights w_i > 0
+    at : (M, d) where to evaluate [m]
+    width : coarse-graining width [m], > 0
+    """
+    from scipy.spatial import cKDTree
+
+    if not (np.isfinite(width) and width > 0):
+        raise InputError("compare.width", width, "must be a positive length [m]")
+    sigma = width / np.sqrt(12.0)
+    particles = cKDTree(points)
+    near = cKDTree(at).sparse_distance_matrix(particles, 3.0 * sigma, output_type="coo_matrix")
+    kernel = weights[near.col] * np.exp(-0.5 * (near.data / sigma) ** 2)
+    total = np.bincount(near.row, weights=kernel, minlength=len(at))
+    weighted = np.bincount(near.row, weights=kernel * values[near.col], minlength=len(at))
+    result = np.empty(len(at))
+    covered = total > 0
+    result[covered] = weighted[covered] / total[covered]
+    if not covered.all():
+        result[~covered] = values[particles.query(at[~covered])[1]]
+    return result
 
 
 def _cells(points: np.ndarray, width: float, shape: tuple[int, ...]) -> tuple[np.ndarray, ...]:

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from mechanics_scenes import scene_of
 
-from coupling.homogenise import boundary_conductance, homogenise, virtual_conductivity
+from coupling.homogenise import (
+    boundary_conductance,
+    coarse_grain,
+    homogenise,
+    virtual_conductivity,
+)
+from dem.errors import InputError
 from dem.detection import Detector
 
 R = 1e-3
@@ -103,3 +109,38 @@ def test_boundary_conductance_of_a_wall_with_the_half_cell_correction():
     )
     # 1/h_w = 12 d/(6 H) − R/H = 4R/H − R/H = 3R/H
     assert weaker.coefficient == pytest.approx(H / (3 * R), rel=1e-12) and not weaker.perfect
+
+
+# ---------------------------------------------------------------- coarse-graining
+def naive_coarse_grain(points, values, weights, at, width):
+    """The kernel average written out over every pair (the twin of coarse_grain)."""
+    sigma = width / np.sqrt(12.0)
+    r = np.linalg.norm(at[:, None, :] - points[None, :, :], axis=2)
+    k = weights[None, :] * np.exp(-0.5 * (r / sigma) ** 2) * (r <= 3 * sigma)
+    return (k @ values) / k.sum(axis=1)
+
+
+def test_coarse_grain_matches_its_naive_twin_on_random_points():
+    rng = np.random.default_rng(7)
+    points = rng.uniform(0, 1, (300, 2))
+    values, weights = rng.normal(size=300), rng.uniform(0.5, 2.0, 300)
+    at = rng.uniform(0.1, 0.9, (50, 2))
+    fast = coarse_grain(points, values, weights, at, 0.2)
+    # Same sums in another order: round-off only.
+    assert np.allclose(fast, naive_coarse_grain(points, values, weights, at, 0.2), rtol=1e-12)
+
+
+def test_coarse_grain_keeps_constants_and_lattice_linear_fields():
+    d = 1.0
+    grid = np.array([[i * d, j * d] for i in range(21) for j in range(21)])
+    linear = 3.0 * grid[:, 0] - 2.0 * grid[:, 1] + 5.0
+    weights = np.ones(len(grid))
+    # At interior lattice points the kernel is symmetric, so a linear field is exact;
+    # a constant is exact anywhere (beyond the packing too: the nearest particle's value).
+    interior = grid[(grid.min(axis=1) >= 6) & (grid.max(axis=1) <= 14)]
+    expected = 3.0 * interior[:, 0] - 2.0 * interior[:, 1] + 5.0
+    assert np.allclose(coarse_grain(grid, linear, weights, interior, 4.0 * d), expected, atol=1e-12)
+    anywhere = np.array([[0.3, 0.7], [-50.0, 3.0], [10.5, 10.5]])
+    assert np.allclose(coarse_grain(grid, np.full(len(grid), 2.5), weights, anywhere, 4.0), 2.5)
+    with pytest.raises(InputError, match="compare.width"):
+        coarse_grain(grid, linear, weights, interior, 0.0)
