@@ -297,6 +297,46 @@ class ThermalStepper:
         )
         self.max_substeps = 1
 
+    def state(self) -> dict:
+        """What a bitwise restart needs: the clock, the step count (the Crank–Nicolson
+        start-up counts it), the largest explicit sub-step count, the temperatures the
+        stored heat is measured from and the ledger. Plain Python values and one array;
+        the schedules are functions of :attr:`time` and need nothing saved."""
+        ledger = self.ledger
+        return {
+            "time": self.time,
+            "steps": self.steps,
+            "max_substeps": self.max_substeps,
+            "initial": self.initial.copy(),
+            "ledger": {
+                "reservoirs": dict(ledger.reservoirs),
+                "air": ledger.air,
+                "radiated": ledger.radiated,
+                "stored": ledger.stored,
+                "moved": ledger.moved,
+            },
+        }
+
+    def restore(self, state: dict) -> None:
+        """Continue from :meth:`state` (the scene's temperatures are restored with the scene)."""
+        initial = np.asarray(state["initial"], dtype=np.float64)
+        if initial.shape != self.initial.shape:
+            raise InputError(
+                "checkpoint.heat.initial", initial.shape, f"must be {self.initial.shape}"
+            )
+        self.time = float(state["time"])
+        self.steps = int(state["steps"])
+        self.max_substeps = int(state["max_substeps"])
+        self.initial = initial.copy()
+        ledger = state["ledger"]
+        self.ledger = EnergyLedger(
+            reservoirs={name: float(value) for name, value in ledger["reservoirs"].items()},
+            air=float(ledger["air"]),
+            radiated=float(ledger["radiated"]),
+            stored=float(ledger["stored"]),
+            moved=float(ledger["moved"]),
+        )
+
     def reservoir_temperatures(self, time: float) -> tuple[np.ndarray, float]:
         walls = np.array([schedule(time) for schedule in self.wall_schedules])
         punch = self.punch_schedule(time) if self.punch_schedule is not None else np.nan
