@@ -1,0 +1,225 @@
+"""The sweep machinery (coupling.sweep): the same table in process and on a Dask cluster,
+resume after an interruption, failed points recorded, bad study files refused.
+
+The points are a cheap study function written into the test's folder (a file the workers
+import by path), so these tests exercise the machinery, not the physics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import textwrap
+
+import pytest
+
+from coupling.sweep import load_study, main, read_table, run_sweep
+from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError
+
+POINTS = '''
+import os
+import time
+from pathlib import Path
+
+def square(settings, case, out):
+    """x² · scale; raises for x = fail; logs each call (pid, x, y) to calls.log beside it."""
+    with open(Path(__file__).with_name("calls.log"), "a") as log:
+        log.write(f"{os.getpid()} {settings['x']} {settings['y']}\\n")
+    if settings["x"] == settings.get("fail"):
+        raise ValueError(f"x = {settings['x']} is the failing value")
+    marker = Path(__file__).with_name("interrupt")  # Ctrl-C at this x, while the file is there
+    if marker.exists() and settings["x"] == int(marker.read_text()):
+        raise KeyboardInterrupt
+    time.sleep(settings.get("sleep", 0.0))
+    return {"value": settings["x"] ** 2 * settings["scale"], "pair": [settings["x"], settings["y"]]}
+'''
+
+
+def study_file(folder, fixed: str = "", name: str = "toy"):
+    (folder / "points.py").write_text(POINTS)
+    path = folder / "study.toml"
+    path.write_text(
+        textwrap.dedent(f"""
+        [study]
+        name = "{name}"
+        kind = "function"
+        function = "points.py:square"
+        metrics = ["value", "pair.-1"]
+        [fixed]
+        scale = 2.0
+        {fixed}
+        [parameters]
+        x = [1, 2, 3, 4]
+        y = {{ start = 0.1, stop = 10.0, num = 3, spacing = "log" }}
+        """)
+    )
+    return path
+
+
+def calls(folder) -> list[tuple[int, int, float]]:
+    log = folder / "calls.log"
+    if not log.exists():
+        return []
+    return [
+        (int(p), int(x), float(y))
+        for p, x, y in (line.split() for line in log.read_text().splitlines())
+    ]
+
+
+def without_timing(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in row.items() if k != "elapsed_s"} for row in rows]
+
+
+def test_the_study_file_makes_the_cartesian_product_with_stable_ids(tmp_path):
+    study = load_study(study_file(tmp_path))
+    # 4 values of x times the log grid 0.1, 1, 10 (12 significant digits: exactly 1.0).
+    assert [(p.varied["x"], p.varied["y"]) for p in study.points] == [
+        (x, y) for x in (1, 2, 3, 4) for y in (0.1, 1.0, 10.0)
+    ]
+    assert all(p.settings["scale"] == 2.0 for p in study.points)
+    # The id is a function of the settings alone: the same file elsewhere gives the same
+    # ids; a changed fixed value changes every one.
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    assert [p.id for p in load_study(study_file(other)).points] == [p.id for p in study.points]
+    changed = load_study(study_file(other, fixed="offset = 1"))
+    assert not {p.id for p in changed.points} & {p.id for p in study.points}
+    assert len({p.id for p in study.points}) == 12
+
+
+def test_a_local_dask_cluster_gives_the_table_of_the_in_process_run(tmp_path):
+    from dask.distributed import LocalCluster
+
+    path = study_file(tmp_path)
+    local = run_sweep(path, tmp_path / "in_process", workers=1, echo=lambda line: None)
+    assert local.done == 12 and local.failed == 0
+    expected = read_table(tmp_path / "in_process" / "results.csv")
+    # The values are x²·scale, computed here, not by the sweep.
+    assert [float(row["value"]) for row in expected] == [
+        2.0 * x * x for x in (1, 2, 3, 4) for _ in range(3)
+    ]
+    (tmp_path / "calls.log").unlink()
+    cluster = LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    try:
+        remote = run_sweep(path, tmp_path / "dask", scheduler=cluster.scheduler_address,
+                           echo=lambda line: None)  # fmt: skip
+    finally:
+        cluster.close()
+    assert remote.done == 12
+    assert without_timing(read_table(tmp_path / "dask" / "results.csv")) == without_timing(expected)
+    # The points ran in the two worker processes, not here.
+    pids = {pid for pid, _, _ in calls(tmp_path)}
+    assert os.getpid() not in pids and len(pids) == 2
+    # The default path: run_sweep's own local cluster of 2 workers, started and stopped.
+    (tmp_path / "calls.log").unlink()
+    own = run_sweep(path, tmp_path / "own", workers=2, echo=lambda line: None)
+    assert own.done == 12
+    assert without_timing(read_table(tmp_path / "own" / "results.csv")) == without_timing(expected)
+    assert os.getpid() not in {pid for pid, _, _ in calls(tmp_path)}
+
+
+def test_an_interrupted_sweep_resumes_computing_only_the_missing_points(tmp_path):
+    path = study_file(tmp_path)
+    out = tmp_path / "out"
+    (tmp_path / "interrupt").write_text("3")  # Ctrl-C during the first point with x = 3
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(path, out, workers=1, echo=lambda line: None)
+    # The six points before it were written as they ended; nothing of the interrupted one.
+    assert len(list((out / "points").glob("*.json"))) == 6
+    rows = read_table(out / "results.csv")
+    assert [row["status"] for row in rows] == ["done"] * 6 + ["todo"] * 6
+    assert len(calls(tmp_path)) == 7
+    (tmp_path / "interrupt").unlink()
+    summary = run_sweep(path, out, workers=1, echo=lambda line: None)
+    assert (summary.skipped, summary.done, summary.failed) == (6, 6, 0)
+    # Only the six missing points ran again, from the interrupted one on.
+    assert [(x, y) for _, x, y in calls(tmp_path)[7:]] == [
+        (x, y) for x in (3, 4) for y in (0.1, 1.0, 10.0)
+    ]
+    rows = read_table(out / "results.csv")
+    assert [row["status"] for row in rows] == ["done"] * 12
+    assert [float(row["value"]) for row in rows] == [
+        2.0 * x * x for x in (1, 2, 3, 4) for _ in range(3)
+    ]
+
+
+def test_max_points_and_removed_files_recompute_only_what_is_missing(tmp_path):
+    path = study_file(tmp_path)
+    out = tmp_path / "out"
+    first = run_sweep(path, out, workers=1, max_points=5, echo=lambda line: None)
+    assert (first.done, first.not_run) == (5, 7)
+    assert len(calls(tmp_path)) == 5
+    second = run_sweep(path, out, workers=1, echo=lambda line: None)
+    assert (second.skipped, second.done) == (5, 7)
+    done_calls = calls(tmp_path)
+    assert len(done_calls) == 12  # every point computed exactly once over the two runs
+    assert len({(x, y) for _, x, y in done_calls}) == 12
+    # Remove two points' files: only those two are computed again, the table is whole.
+    ids = [p.id for p in load_study(path).points]
+    for gone in (ids[2], ids[9]):
+        (out / "points" / f"{gone}.json").unlink()
+    third = run_sweep(path, out, workers=1, echo=lambda line: None)
+    assert (third.skipped, third.done) == (10, 2)
+    assert [(x, y) for _, x, y in calls(tmp_path)[12:]] == [(1, 10.0), (4, 0.1)]
+    rows = read_table(out / "results.csv")
+    assert [row["status"] for row in rows] == ["done"] * 12
+    assert [float(row["value"]) for row in rows] == [
+        2.0 * x * x for x in (1, 2, 3, 4) for _ in range(3)
+    ]
+
+
+def test_a_failing_point_is_recorded_and_the_others_complete(tmp_path, capsys):
+    path = study_file(tmp_path, fixed="fail = 2")
+    out = tmp_path / "out"
+    assert main([str(path), "--workers", "1", "--out", str(out)]) == EXIT_RUN_FAILED
+    rows = read_table(out / "results.csv")
+    failed = [row for row in rows if row["status"] == "failed"]
+    assert [row["x"] for row in failed] == ["2", "2", "2"]
+    assert all(row["error"] == "ValueError: x = 2 is the failing value" for row in failed)
+    assert sum(row["status"] == "done" for row in rows) == 9
+    record = json.loads((out / "points" / f"{failed[0]['id']}.json").read_text())
+    assert record["status"] == "failed" and "raise ValueError" in record["traceback"]
+    assert "3 points failed" in capsys.readouterr().err
+    # A rerun retries the failed points only.
+    before = len(calls(tmp_path))
+    run_sweep(path, out, workers=1, echo=lambda line: None)
+    assert [x for _, x, _ in calls(tmp_path)[before:]] == [2, 2, 2]
+
+
+BAD = [
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\nmetrics = ['a']\ncolour = 1\n", "study.colour"),
+    ("[study]\nname = 'x'\nkind = 'walk'\ncase = 'punch_2d'\nmetrics = ['a']\n", "study.kind"),
+    ("[study]\nname = 'x'\nkind = 'run'\nmetrics = ['a']\n", "study.case"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'no_such_case'\nmetrics = ['a']\n", "study.case"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\n", "study.metrics"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\nmetrics = ['a']\n"
+     "[parameters]\n'heat.conductnce' = ['hertz']\n", "heat.conductnce"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\nmetrics = ['a']\n"
+     "[parameters]\n'heat.conductance' = ['hertz', 'magic']\n", "heat.conductance"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\nmetrics = ['a']\n"
+     "[parameters]\n'case.seed' = { start = 1, stop = 3 }\n", "parameters.case.seed"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\nmetrics = ['a']\n"
+     "[parameters]\n'case.seed' = 4\n", "parameters.case.seed"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\nmetrics = ['a']\n"
+     "[zip]\n'case.seed' = [1, 2]\n'particles.count' = [100]\n", "zip"),
+    ("[study]\nname = 'x'\nkind = 'function'\nfunction = 'points.py:nothing'\nmetrics = ['a']\n",
+     "study.function"),
+    ("[study]\nname = 'x'\nkind = 'run'\ncase = 'punch_2d'\nmetrics = ['a']\n[extra]\n", "extra"),
+    ("[study\n", "study.toml"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("text", "field"), BAD)
+def test_a_bad_study_file_is_an_input_error_naming_the_key(tmp_path, capsys, text, field):
+    (tmp_path / "points.py").write_text(POINTS)
+    path = tmp_path / "study.toml"
+    path.write_text(text)
+    with pytest.raises(InputError) as caught:
+        load_study(path)
+    assert caught.value.field.endswith(field)
+    assert main([str(path), "--workers", "1", "--out", str(tmp_path / "out")]) == EXIT_INPUT_ERROR
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and field in error and "Traceback" not in error
+    assert not (tmp_path / "out").exists()  # refused before anything is written
