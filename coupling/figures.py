@@ -1,0 +1,442 @@
+"""The figures of the validation report (``docs/report.md`` says what each one shows).
+
+Each ``*_figure`` function draws one figure, writes it as a PNG and returns the path.
+The force chains (the paper's Fig. 1) are rendered off-screen by pyvista/VTK
+(:func:`render_force_chains`, a raw RGB image) and framed by matplotlib (axes in mm and a
+colour bar); every other figure is matplotlib alone, with the Agg backend so that no
+display is needed.
+
+pyvista draws every line of a mesh with one width, so a contact whose width must be
+proportional to its normal force is drawn as a quad: the branch segment (centre to
+centre, or centre to contact point for a wall or the punch) widened by ``w = w_max ·
+F_n / max F_n`` across, with ``w_max`` a fraction of the smallest radius.
+
+Temperatures are shown as the rise θ = (T − T_0)/(T_punch − T_0) (DESIGN.md, The
+comparison layer) or in °C; the colour map :data:`TEMPERATURE_MAP` runs from T_0 (its
+cold end) to the punch (its hot end) in every temperature figure.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+from pathlib import Path
+
+import numpy as np
+
+from dem.errors import RunError
+
+__all__ = [
+    "ERROR_MAP",
+    "TEMPERATURE_MAP",
+    "THETA_FLOOR",
+    "energy_ledger_figure",
+    "fem_map_figure",
+    "force_chain_figure",
+    "metrics_history_figure",
+    "probe_history_figure",
+    "render_force_chains",
+]
+
+#: Colour map of temperatures (cold end T_0, hot end the punch); black contacts read on
+#: both ends and on its light middle.
+TEMPERATURE_MAP = "coolwarm"
+#: Diverging colour map of the error map, distinct from the temperature map.
+ERROR_MAP = "PuOr_r"
+#: Smallest θ the force-chain figure resolves (its colour scale is logarithmic): 10⁻⁴ of
+#: the punch's 980 K span is 0.1 K, below which a particle is drawn at the cold end.
+THETA_FLOOR = 1e-4
+#: Widest contact (the largest normal force), as a fraction of the smallest radius.
+CONTACT_WIDTH = 0.9
+_CELSIUS = 273.15
+_SIDES = 32  # polygon sides of a particle's disc: round at the figure's resolution
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+# --------------------------------------------------------------------------------------
+# Force chains (pyvista, off-screen)
+
+
+def _check_renderer() -> None:
+    """Refuse to render, with a clear message, where VTK can open no window at all.
+
+    VTK's wheels pick a window at run time: X when ``DISPLAY`` is set, else EGL, else
+    OSMesa. Without any of them VTK prints C++ errors and may crash the process, so look
+    for the libraries first.
+    """
+    if os.environ.get("DISPLAY"):
+        return
+    # Name the window class, or VTK tries X first and warns "bad X server connection".
+    if ctypes.util.find_library("EGL"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+        return
+    if ctypes.util.find_library("OSMesa"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkOSOpenGLRenderWindow")
+        return
+    raise RunError(
+        "off-screen rendering is unavailable: no DISPLAY and neither libEGL nor libOSMesa "
+        "was found; install libegl1 (Debian; ./tasks.sh setup does it) or libosmesa6"
+    )
+
+
+def contact_segments(scene, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The force-carrying contacts of a state as segments.
+
+    Parameters
+    ----------
+    scene : dem.scene.Scene
+    dt : mechanical step [s]; the normal force is the normal impulse over it
+
+    Returns
+    -------
+    start, end : (n, dim) [m]: centre to centre for two particles, centre to contact point
+        for a wall or the punch
+    normal_force : (n,) [N], all > 0
+    """
+    from dem.contacts import SPHERE_SPHERE, STATUS_NO_CONTACT
+
+    table = scene.candidates
+    force = table.impulse[:, 0] / dt
+    keep = (table.status != STATUS_NO_CONTACT) & (force > 0)
+    i, j, kind = table.candidate[keep], table.antagonist[keep], table.kind[keep]
+    start = scene.bodies.position[i]
+    end = table.point[keep].copy()
+    pair = kind == SPHERE_SPHERE
+    end[pair] = scene.bodies.position[j[pair]]
+    return start, end, force[keep]
+
+
+def _plane(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Particles (centres, radii, row numbers) and the axes of the figure's plane.
+
+    2D: the x–y plane seen from +z. 3D: the vertical plane through the punch's axis
+    normal to y, cut through every particle it intersects (drawn at its section radius).
+    """
+    position, radius = scene.bodies.position, scene.bodies.radius
+    if scene.dim == 2:
+        return position, radius, np.arange(len(radius)), np.array([0, 1])
+    centre = scene.punch.centre if scene.punch is not None else scene.box / 2
+    distance = np.abs(position[:, 1] - centre[1])
+    cut = np.flatnonzero(distance < radius)
+    section = np.sqrt(radius[cut] ** 2 - distance[cut] ** 2)
+    return position[cut][:, [0, 2]], section, cut, np.array([0, 2])
+
+
+def _polygons(points: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """The VTK face array [n, i0, …, i(n−1), …] of consecutive polygons of the given sizes."""
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    faces = []
+    for offset, size in zip(offsets, sizes, strict=True):
+        faces.append([size, *range(offset, offset + size)])
+    return np.concatenate(faces).astype(np.int64) if faces else np.zeros(0, np.int64)
+
+
+def render_force_chains(
+    scene,
+    dt: float,
+    cold: float,
+    hot: float,
+    *,
+    width: int = 1600,
+) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """Render the paper's Fig. 1 off-screen: particles by temperature, contacts by force.
+
+    Parameters
+    ----------
+    scene : dem.scene.Scene (a DEM state, e.g. the last heat output)
+    dt : mechanical step [s] (normal force = normal impulse / dt)
+    cold, hot : T_0 and T_punch [K]: θ = (T − cold)/(hot − cold), drawn on a log scale
+        from :data:`THETA_FLOOR` (cold end) to 1 (hot end, the punch's colour)
+    width : image width [px]; the height follows the drawn region's aspect
+
+    Returns
+    -------
+    image : (height, width, 3) uint8 RGB
+    extent : (x_min, x_max, y_min, y_max) [m] of the region the image covers
+    """
+    _check_renderer()
+    import matplotlib
+    import pyvista as pv
+
+    pv.OFF_SCREEN = True
+    centres, radii, rows, axes = _plane(scene)
+    theta = (scene.bodies.temperature[rows] - cold) / (hot - cold)
+    colour = np.log10(np.clip(theta, THETA_FLOOR, 1.0))
+    n = len(radii)
+    angle = np.linspace(0.0, 2.0 * np.pi, _SIDES, endpoint=False)
+    ring = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    discs = (centres[:, None, :] + radii[:, None, None] * ring[None]).reshape(-1, 2)
+    polygons, sizes, cell_colour = [discs], [np.full(n, _SIDES)], [colour]
+    if scene.punch is not None:
+        low, high = scene.punch.bounds()
+        low, high = low[axes], high[axes]
+        polygons.append(np.array([[low[0], low[1]], [high[0], low[1]], [high[0], high[1]],
+                                  [low[0], high[1]]]))  # fmt: skip
+        sizes.append(np.array([4]))
+        cell_colour.append(np.array([0.0]))  # θ = 1 by definition
+    points = np.concatenate(polygons)
+    sizes = np.concatenate(sizes)
+    bodies = pv.PolyData(np.column_stack([points, np.zeros(len(points))]), _polygons(points, sizes))
+    bodies.cell_data["log_theta"] = np.concatenate(cell_colour)
+
+    start, end, force = contact_segments(scene, dt)
+    if scene.dim == 3:  # the contacts between two cut particles, or a cut one and an obstacle
+        cut = np.zeros(len(scene.bodies.radius), bool)
+        cut[rows] = True
+        table = scene.candidates
+        from dem.contacts import SPHERE_SPHERE, STATUS_NO_CONTACT
+
+        keep = (table.status != STATUS_NO_CONTACT) & (table.impulse[:, 0] > 0)
+        i, j = table.candidate[keep], table.antagonist[keep]
+        inside = cut[i] & np.where(table.kind[keep] == SPHERE_SPHERE, cut[j], True)
+        start, end, force = start[inside][:, axes], end[inside][:, axes], force[inside]
+    plotter = pv.Plotter(off_screen=True, window_size=(width, width))
+    plotter.set_background("white")
+    cmap = matplotlib.colormaps[TEMPERATURE_MAP]
+    plotter.add_mesh(bodies, scalars="log_theta", cmap=cmap, clim=(np.log10(THETA_FLOOR), 0.0),
+                     lighting=False, show_scalar_bar=False)  # fmt: skip
+    if len(force):
+        segment = end - start
+        length = np.maximum(np.linalg.norm(segment, axis=1), 1e-300)
+        across = np.stack([-segment[:, 1], segment[:, 0]], axis=1) / length[:, None]
+        half = 0.5 * CONTACT_WIDTH * radii.min() * force / force.max()
+        offset = across * half[:, None]
+        quads = np.stack([start - offset, end - offset, end + offset, start + offset], axis=1)
+        quads = quads.reshape(-1, 2)
+        lift = 1e-3 * float(scene.box.max())  # above the discs, towards the camera at +z
+        contacts = pv.PolyData(np.column_stack([quads, np.full(len(quads), lift)]),
+                               _polygons(quads, np.full(len(force), 4)))  # fmt: skip
+        plotter.add_mesh(contacts, color="black", lighting=False)
+    box = scene.box[axes]
+    top = float(box[1])
+    if scene.punch is not None:
+        top = min(top, float(scene.punch.bounds()[1][axes[1]]) + 0.05 * box[0])
+    top = max(top, float((centres[:, 1] + radii).max()))
+    frame = np.array([[0, 0, 0], [box[0], 0, 0], [box[0], top, 0], [0, top, 0]], float)
+    walls = pv.PolyData(frame, lines=np.array([5, 0, 1, 2, 3, 0]))
+    plotter.add_mesh(walls, color="dimgray", line_width=4, lighting=False)
+    height = int(round(width * top / box[0]))
+    plotter.window_size = (width, height)
+    plotter.enable_parallel_projection()
+    plotter.camera.focal_point = (box[0] / 2, top / 2, 0.0)
+    plotter.camera.position = (box[0] / 2, top / 2, 10.0 * float(box.max()))
+    plotter.camera.up = (0.0, 1.0, 0.0)
+    plotter.camera.parallel_scale = top / 2
+    plotter.camera.clipping_range = (1e-3 * float(box.max()), 100.0 * float(box.max()))
+    image = plotter.screenshot(return_img=True)
+    plotter.close()
+    if image is None or np.asarray(image).std() == 0.0:
+        raise RunError("the off-screen renderer returned a blank image")
+    return np.asarray(image)[..., :3], (0.0, float(box[0]), 0.0, top)
+
+
+def force_chain_figure(scene, dt: float, cold: float, hot: float, path: Path) -> Path:
+    """The rendered force chains framed with axes in mm and a θ colour bar in °C too."""
+    from matplotlib.colors import LogNorm
+
+    plt = _pyplot()
+    image, extent = render_force_chains(scene, dt, cold, hot)
+    mm = [1e3 * e for e in extent]
+    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
+    fig, ax = plt.subplots(figsize=(9.0, 9.0 * aspect + 0.8), dpi=130, layout="constrained")
+    ax.imshow(image, extent=mm, interpolation="antialiased")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("z [mm]" if scene.dim == 3 else "y [mm]")
+    mappable = plt.cm.ScalarMappable(LogNorm(THETA_FLOOR, 1.0), TEMPERATURE_MAP)
+    bar = fig.colorbar(mappable, ax=ax, shrink=0.8, pad=0.02)
+    bar.set_label(
+        f"θ = (T − T₀)/(T_punch − T₀) [1], log scale;  T = {cold - _CELSIUS:.4g} °C + "
+        f"{hot - cold:.4g} K · θ"
+    )
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+# --------------------------------------------------------------------------------------
+# FEM maps (matplotlib)
+
+
+def _fem_section(vtu: Path, scene) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Triangles of the FEM field to draw: the 2D mesh, or a 3D mesh's section through the
+    punch axis normal to y. Returns points (n, 2) [m], triangles (m, 3), point data."""
+    import pyvista as pv
+
+    mesh = pv.read(vtu)
+    if scene.dim == 3:
+        centre = scene.punch.centre if scene.punch is not None else scene.box / 2
+        mesh = mesh.slice(normal="y", origin=tuple(centre)).triangulate()
+        axes = [0, 2]
+    else:
+        mesh = mesh.triangulate()
+        axes = [0, 1]
+    cells = mesh.cells_dict if hasattr(mesh, "cells_dict") else None
+    triangles = (cells or {}).get(pv.CellType.TRIANGLE)
+    if triangles is None:
+        triangles = np.asarray(mesh.faces).reshape(-1, 4)[:, 1:]
+    data = {name: np.asarray(mesh.point_data[name]) for name in mesh.point_data.keys()}
+    return np.asarray(mesh.points)[:, axes], np.asarray(triangles), data
+
+
+def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Path:
+    """FEM temperature [°C] beside the error θ_FEM − θ_DEM (coarse-grained to the nodes).
+
+    ``vtu`` holds point data ``temperature`` [K] and ``error`` (= theta − dem_theta).
+    """
+    import matplotlib.tri as mtri
+    from matplotlib.patches import Rectangle
+
+    plt = _pyplot()
+    points, triangles, data = _fem_section(vtu, scene)
+    grid = mtri.Triangulation(1e3 * points[:, 0], 1e3 * points[:, 1], triangles)
+    width = np.ptp(points[:, 0])
+    aspect = np.ptp(points[:, 1]) / width + 0.15
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 6.0 * aspect + 1.2), dpi=140,
+                             layout="constrained", sharey=True)  # fmt: skip
+    temperature = data["temperature"] - _CELSIUS
+    shown = axes[0].tripcolor(grid, temperature, shading="gouraud", cmap=TEMPERATURE_MAP,
+                              vmin=cold - _CELSIUS, vmax=hot - _CELSIUS)  # fmt: skip
+    fig.colorbar(shown, ax=axes[0], orientation="horizontal", label="FEM temperature T [°C]")
+    error = data["error"]
+    limit = float(np.nanmax(np.abs(error))) or 1.0
+    shown = axes[1].tripcolor(grid, error, shading="gouraud", cmap=ERROR_MAP, vmin=-limit,
+                              vmax=limit)  # fmt: skip
+    fig.colorbar(shown, ax=axes[1], orientation="horizontal",
+                 label="θ_FEM − θ_DEM (DEM coarse-grained to the nodes)  [1]")  # fmt: skip
+    for ax, title in zip(axes, ("FEM temperature", "error"), strict=True):
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [mm]")
+        ax.set_title(title)
+        if scene.punch is not None:
+            low, high = (1e3 * b[[0, scene.dim - 1]] for b in scene.punch.bounds())
+            ax.add_patch(Rectangle(low, *(high - low), facecolor="none", edgecolor="black",
+                                   hatch="//", linewidth=1.0, label="punch"))  # fmt: skip
+    top = np.max(points[:, 1])
+    if scene.punch is not None:
+        top = max(top, scene.punch.bounds()[1][scene.dim - 1])
+    span = top - np.min(points[:, 1])
+    axes[0].set_ylim(1e3 * np.min(points[:, 1]), 1e3 * (top + 0.02 * span))
+    axes[0].set_ylabel("z [mm]" if scene.dim == 3 else "y [mm]")
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+# --------------------------------------------------------------------------------------
+# Histories (matplotlib)
+
+
+def probe_history_figure(
+    times: np.ndarray,
+    names: list[str],
+    dem: np.ndarray,
+    fem: np.ndarray | None,
+    path: Path,
+) -> Path:
+    """θ at the probes against heating time, DEM solid and FEM dashed.
+
+    The axis is symmetric-logarithmic (linear within ±10⁻⁶, 1 mK of the 980 K span): θ
+    spans decades between the probes, and a scheme's undershoot below 0 stays visible.
+
+    Parameters
+    ----------
+    times : (n_times,) heating time [s]
+    names : n_probes probe names
+    dem, fem : (n_times, n_probes) θ [1]; ``fem`` None when the run holds no FEM probes
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8.0, 4.8), dpi=140, layout="constrained")
+    for k, name in enumerate(names):
+        (line,) = ax.plot(times, dem[:, k], "-o", markersize=3, label=f"{name} DEM")
+        if fem is not None:
+            ax.plot(times, fem[:, k], "--s", markersize=3, color=line.get_color(),
+                    label=f"{name} FEM")  # fmt: skip
+    ax.set_yscale("symlog", linthresh=1e-6)
+    ax.axhline(0.0, color="gray", linewidth=0.8)
+    ax.set_xlabel("heating time t [s]")
+    ax.set_ylabel("θ = (T − T₀)/(T_punch − T₀)  [1]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small", ncols=2 if fem is not None else 1)
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def energy_ledger_figure(
+    dem_times: np.ndarray,
+    dem: dict[str, np.ndarray],
+    fem_times: np.ndarray | None,
+    fem: dict[str, np.ndarray],
+    path: Path,
+) -> Path:
+    """Both energy ledgers over time [J], side by side on one energy axis.
+
+    ``dem`` and ``fem`` map a ledger term (stored, punch, walls, air, radiation,
+    residual) to its cumulative energy at each time; a FEM entry of length 1 is the final
+    value only, drawn as a marker at the last time.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.6), dpi=140, layout="constrained",
+                             sharey=True)  # fmt: skip
+    styles = {"stored": "-", "residual": ":"}
+    for ax, title, times, ledger in (
+        (axes[0], "DEM", dem_times, dem),
+        (axes[1], "FEM", fem_times, fem),
+    ):
+        for name, values in ledger.items():
+            values = np.atleast_1d(np.asarray(values, dtype=float))
+            if times is not None and len(values) == len(times) and len(values) > 1:
+                ax.plot(times, values, styles.get(name, "-"), marker="o", markersize=3, label=name)
+            else:
+                ax.plot([dem_times[-1]], values[-1:], "D", label=f"{name} (final)")
+        ax.axhline(0.0, color="gray", linewidth=0.8)
+        ax.set_title(f"{title} energy ledger")
+        ax.set_xlabel("heating time t [s]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    axes[0].set_ylabel("cumulative energy [J]")
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def metrics_history_figure(
+    times: np.ndarray,
+    series: dict[str, np.ndarray],
+    flow_times: np.ndarray,
+    flows: dict[str, np.ndarray],
+    path: Path,
+) -> Path:
+    """θ error metrics against heating time (left) and the punch's heat flow (right).
+
+    ``series`` maps a label to an error metric at each time [1]; ``flows`` maps a model to
+    the punch's heat flow [W] at each of ``flow_times`` [s].
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.4), dpi=140, layout="constrained")
+    for label, values in series.items():
+        values = np.asarray(values, dtype=float)
+        axes[0].plot(times, np.where(values > 0, values, np.nan), "-o", markersize=3, label=label)
+    axes[0].set_yscale("log")
+    axes[0].set_xlabel("heating time t [s]")
+    axes[0].set_ylabel("error of θ  [1]")
+    axes[0].set_title("DEM–FEM difference")
+    for label, values in flows.items():
+        axes[1].plot(flow_times, np.asarray(values, dtype=float), "-o", markersize=3, label=label)
+    axes[1].set_xlabel("heating time t [s]")
+    axes[1].set_ylabel("heat flow out of the punch [W]")
+    axes[1].set_title("punch heat flow")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
