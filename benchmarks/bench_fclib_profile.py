@@ -1,0 +1,302 @@
+"""Performance profile on the bundled FCLIB problems: the workbench's NSGS variants and Siconos.
+
+    python benchmarks/bench_fclib_profile.py [--size tiny|quick|full] [--out DIR]
+                                             [--repeats R] [--no-siconos] [--no-append]
+
+Every problem of ``tests/data/fclib`` is solved from r = 0 to 1e-4 and to 1e-8 (the
+Siconos 4.4 relative natural-map error, :mod:`dem.nsgs`) by each solver, at most
+``cap`` sweeps (full 10⁴, quick 10³); the wall time is the median over repeats. Solvers:
+
+* ``default`` — :func:`dem.nsgs.solve` as it is (ω = 1, exact local solves where a closed
+  form exists, predictor–corrector with ρ = 1/λ_max otherwise, contacts in file order);
+* ``ω 0.9``, ``ω 1.2`` — relaxation (``omega``);
+* ``local 1 iter`` — ``local_max_iter=1``: one predictor–corrector step per 3D slip solve;
+* ``ρ ×0.5``, ``ρ ×1.8`` — the local step ρ scaled (3D slip solves; ρ < 2/λ_max is the
+  contraction bound, so ×1.8 is near it);
+* ``iterated local`` — every contact by the predictor–corrector, no closed form;
+* ``reversed``, ``shuffled`` — sweep orders: the problem's contacts permuted (reversed;
+  one seeded random permutation), W, q, μ permuted alike;
+* ``Siconos NSGS`` — Siconos 4.4's ``fc3d_nsgs`` / ``fc2d_nsgs`` with its default options
+  (Debian ``python3-siconos`` under /usr/bin/python3, driven through
+  ``siconos_fclib_runner.py``; the problem handed over as CSR arrays), its time taken
+  around the driver call, its solution's error re-measured here with ``dem.nsgs``.
+
+The ρ and local-kind variants wrap the private ``dem.nsgs._local_setup`` (the solver does
+not offer them as options); ``iterated local`` is the same law solved the slow way.
+
+Performance profile (Dolan and Moré 2002, https://doi.org/10.1007/s101070100263): for
+each tolerance, ρ_s(τ) = fraction of problems solver s solves within τ × the best time of
+any solver on that problem (unsolved: never). Writes ``DIR/fclib_profile.{csv,md,png}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import append_results, machine, markdown_table  # noqa: E402
+
+from dem import nsgs  # noqa: E402
+from dem._kernels import nsgs as kernels  # noqa: E402
+from dem.fclib import Problem, load  # noqa: E402
+
+DATA = ROOT / "tests" / "data" / "fclib"
+RUNNER = ROOT / "benchmarks" / "siconos_fclib_runner.py"
+SYSTEM_PYTHON = "/usr/bin/python3"
+TOLERANCES = (1e-4, 1e-8)
+CAPS = {"tiny": 200, "quick": 1000, "full": 10_000}
+#: name → (solve options, ρ factor, force the iterated local solve, sweep order)
+VARIANTS = {
+    "default": ({}, 1.0, False, "file"),
+    "ω 0.9": ({"omega": 0.9}, 1.0, False, "file"),
+    "ω 1.2": ({"omega": 1.2}, 1.0, False, "file"),
+    "local 1 iter": ({"local_max_iter": 1}, 1.0, False, "file"),
+    "ρ ×0.5": ({}, 0.5, False, "file"),
+    "ρ ×1.8": ({}, 1.8, False, "file"),
+    "iterated local": ({}, 1.0, True, "file"),
+    "reversed": ({}, 1.0, False, "reversed"),
+    "shuffled": ({}, 1.0, False, "shuffled"),
+}
+QUICK_VARIANTS = ("default", "ω 0.9", "ω 1.2", "local 1 iter", "iterated local", "reversed")
+TINY_PROBLEMS = ("fc2d_granularflowonwall_00069_00350-condensed", "Box_Stacks-i0122-82-5-condensed")
+
+
+@contextmanager
+def local_setup(rho_factor: float, iterated: bool):
+    """dem.nsgs with its per-contact ρ scaled and/or every local solve iterated."""
+    original = nsgs._local_setup
+
+    def setup(*arguments):
+        blocks, inverse, kind, rho = original(*arguments)
+        if iterated:
+            kind = np.full_like(kind, kernels.LOCAL_ITERATED)
+        return blocks, inverse, kind, rho * rho_factor
+
+    nsgs._local_setup = setup
+    try:
+        yield
+    finally:
+        nsgs._local_setup = original
+
+
+def permuted(problem: Problem, order: str) -> Problem:
+    """The same problem with its contacts visited in another order."""
+    n, d = problem.n_contacts, problem.dim
+    if order == "file":
+        return problem
+    perm = np.arange(n)[::-1] if order == "reversed" else np.random.default_rng(7).permutation(n)
+    rows = (perm[:, None] * d + np.arange(d)).ravel()
+    W = sp.csr_matrix(problem.W)[rows][:, rows]
+    return Problem(problem.name, problem.title, d, sp.csr_matrix(W), problem.q[rows],
+                   problem.mu[perm])  # fmt: skip
+
+
+def workbench(problem: Problem, variant: str, tol: float, cap: int, repeats: int) -> dict:
+    options, rho_factor, iterated, order = VARIANTS[variant]
+    target = permuted(problem, order)
+    times = []
+    with local_setup(rho_factor, iterated):
+        for _ in range(repeats):
+            started = time.perf_counter()
+            solution = nsgs.solve(target, tol=tol, max_iter=cap, **options)
+            times.append(time.perf_counter() - started)
+    return {"sweeps": solution.iterations, "error": solution.error,
+            "solved": solution.converged, "time": statistics.median(times)}  # fmt: skip
+
+
+def siconos(paths: list[Path], tol: float, cap: int, repeats: int) -> dict | str:
+    """Siconos NSGS on each problem: {name: row}, or a string saying why it cannot run."""
+    if not Path(SYSTEM_PYTHON).exists():
+        return f"{SYSTEM_PYTHON} is missing"
+    check = subprocess.run([SYSTEM_PYTHON, "-c", "import siconos.numerics, scipy"],
+                           capture_output=True, text=True)  # fmt: skip
+    if check.returncode != 0:
+        return ("Siconos cannot be imported by /usr/bin/python3 (apt-get install -y "
+                f"python3-siconos python3-scipy): {check.stderr.strip().splitlines()[-1]}")  # fmt: skip
+    folder = Path(tempfile.mkdtemp(prefix="fclib_siconos_"))
+    try:
+        problems = {}
+        for path in paths:
+            problem = load(path)
+            W = sp.csr_matrix(problem.W)
+            np.savez(folder / f"{problem.name}.npz", dim=problem.dim, data=W.data,
+                     indices=W.indices, indptr=W.indptr, q=problem.q, mu=problem.mu)  # fmt: skip
+            problems[problem.name] = problem
+        out = subprocess.run(
+            [SYSTEM_PYTHON, str(RUNNER), str(folder), str(tol), str(cap), str(repeats)],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        if out.returncode != 0:
+            return f"the Siconos runner failed: {out.stderr.strip().splitlines()[-1:]}"
+        rows = {}
+        for line in out.stdout.splitlines():
+            row = json.loads(line)
+            r = np.load(folder / f"{row['name']}.r.npy")
+            error = nsgs.relative_error(problems[row["name"]], r)
+            rows[row["name"]] = {"sweeps": row["iterations"], "error": error,
+                                 "siconos error": row["error"], "solved": error <= tol * 1.0001,
+                                 "time": row["time"], "info": row["info"]}  # fmt: skip
+        return rows
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def profile(rows: list[dict], solvers: list[str], tol: float, taus: np.ndarray) -> dict:
+    """ρ_s(τ) for each solver: the fraction of problems solved within τ × the best time."""
+    names = sorted({r["problem"] for r in rows})
+    best = {}
+    for name in names:
+        times = [
+            r["time"] for r in rows if r["problem"] == name and r["tol"] == tol and r["solved"]
+        ]
+        best[name] = min(times) if times else None
+    curves = {}
+    for solver in solvers:
+        ratios = []
+        for name in names:
+            mine = [
+                r
+                for r in rows
+                if r["problem"] == name and r["tol"] == tol and r["solver"] == solver
+            ]
+            if mine and mine[0]["solved"] and best[name]:
+                ratios.append(mine[0]["time"] / best[name])
+            else:
+                ratios.append(np.inf)
+        ratios = np.array(ratios)
+        curves[solver] = np.array([(ratios <= tau).mean() for tau in taus])
+    return curves
+
+
+def plot(curves: dict, taus: np.ndarray, path: Path, note: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, len(curves), figsize=(5.5 * len(curves), 4.5), squeeze=False)
+    for ax, (tol, mine) in zip(axes[0], curves.items(), strict=True):
+        for solver, curve in mine.items():
+            ax.step(taus, curve, where="post", label=solver,
+                    lw=2.0 if solver in ("default", "Siconos NSGS") else 1.0)  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("τ (time within τ × the best solver's)")
+        ax.set_ylabel("fraction of problems solved")
+        ax.set_title(f"tolerance {tol:g}", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    figure.text(0.01, 0.005, note, fontsize=6)
+    figure.tight_layout(rect=(0, 0.03, 1, 1))
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", choices=tuple(CAPS), default="full")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "fclib")
+    parser.add_argument("--repeats", type=int, default=None)
+    parser.add_argument("--no-siconos", action="store_true")
+    parser.add_argument("--no-append", action="store_true")
+    args = parser.parse_args(argv)
+    cap = CAPS[args.size]
+    repeats = args.repeats or (1 if args.size == "tiny" else 3)
+    variants = list(VARIANTS) if args.size == "full" else list(QUICK_VARIANTS)
+    paths = sorted(DATA.glob("*.hdf5"), key=lambda p: (p.name.startswith("fc2d"), p.name.lower()))
+    if args.size == "tiny":
+        paths = [p for p in paths if p.stem in TINY_PROBLEMS]
+        variants = ["default", "reversed"]
+    nsgs.warm_up()
+    with local_setup(1.0, True):
+        nsgs.warm_up()
+    rows = []
+    for path in paths:
+        problem = load(path)
+        for tol in TOLERANCES:
+            for variant in variants:
+                row = workbench(problem, variant, tol, cap, repeats)
+                rows.append({"problem": problem.name, "d": problem.dim, "nc": problem.n_contacts,
+                             "tol": tol, "solver": variant, **row})  # fmt: skip
+        print(f"{problem.name}: done", flush=True)
+    solvers = list(variants)
+    siconos_note = "Siconos not run (--no-siconos)."
+    if not args.no_siconos:
+        for tol in TOLERANCES:
+            result = siconos(paths, tol, cap, repeats)
+            if isinstance(result, str):
+                siconos_note = f"Siconos NSGS not in the profile: {result}."
+                break
+            for path in paths:
+                problem = load(path)
+                rows.append({"problem": problem.name, "d": problem.dim, "nc": problem.n_contacts,
+                             "tol": tol, "solver": "Siconos NSGS", **result[problem.name]})  # fmt: skip
+        else:
+            solvers.append("Siconos NSGS")
+            siconos_note = ("Siconos 4.4 NSGS (python3-siconos, default options: "
+                            "its own local solver and error evaluation), same cap; `solved` "
+                            "by the error re-measured here.")  # fmt: skip
+    taus = np.logspace(0, 3, 200)
+    curves = {tol: profile(rows, solvers, tol, taus) for tol in TOLERANCES}
+    date = subprocess.run(["date"], capture_output=True, text=True).stdout.strip()
+    where = machine("the solvers are sequential; shared with other agents while measured")
+    args.out.mkdir(parents=True, exist_ok=True)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with (args.out / "fclib_profile.csv").open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows([{k: r.get(k, "") for k in keys} for r in rows])
+    plot(curves, taus, args.out / "fclib_profile.png",
+         f"{date}; {where}; medians over {repeats} repeat(s); cap {cap} sweeps")  # fmt: skip
+    summary = []
+    for tol in TOLERANCES:
+        for solver in solvers:
+            mine = [r for r in rows if r["tol"] == tol and r["solver"] == solver]
+            curve = curves[tol][solver]
+            at = {tau: float(curve[np.searchsorted(taus, tau)]) for tau in (1.0, 2.0, 10.0)}
+            summary.append({
+                "tol": tol, "solver": solver, "solved": f"{sum(r['solved'] for r in mine)}/{len(mine)}",
+                "ρ(1) best": at[1.0], "ρ(2)": at[2.0], "ρ(10)": at[10.0],
+                "total time [s]": float(sum(r["time"] for r in mine)),
+                "median sweeps (solved)": float(np.median([r["sweeps"] for r in mine if r["solved"]]))
+                if any(r["solved"] for r in mine) else float("nan"),
+            })  # fmt: skip
+    detail = []
+    for r in rows:
+        detail.append({"problem": r["problem"], "tol": r["tol"], "solver": r["solver"],
+                       "sweeps": r["sweeps"], "error": r["error"], "solved": r["solved"],
+                       "time [ms]": r["time"] * 1e3})  # fmt: skip
+    text = [
+        "", f"## FCLIB performance profile (`benchmarks/bench_fclib_profile.py --size {args.size}`), {date}",
+        "", f"Machine: {where}. {len(paths)} problems, tolerances {TOLERANCES}, at most {cap} "
+        f"sweeps (iterations), from r = 0; times are medians over {repeats} repeat(s). "
+        f"{siconos_note} ρ(τ): fraction of the problems solved within τ × the best time.",
+        "", markdown_table(summary), "", "Plot: `fclib_profile.png`; every run in "
+        "`fclib_profile.csv` / below.", "", "<details><summary>every run</summary>", "",
+        markdown_table(detail), "", "</details>", "",
+    ]  # fmt: skip
+    (args.out / "fclib_profile.md").write_text("\n".join(text))
+    print("\n".join(text[:8]))
+    if not args.no_append:
+        append_results(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

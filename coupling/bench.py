@@ -1,0 +1,113 @@
+"""``demfem bench``: the time-against-error studies, the scaling and the FCLIB profile.
+
+    demfem bench [--quick] [--out DIR] [--only KNOB ...] [--record]
+
+Runs, each in its own Python process (a crash or a stray global in one cannot touch the
+next, and each starts from the numba cache as a user's run does):
+
+* ``benchmarks/bench_tradeoffs.py`` — one table and one plot (error against run time,
+  Pareto front) per knob: ``thermal_chain``, ``thermal_punch``, ``nsgs``, ``detection``,
+  ``fem``, ``freeze``;
+* ``benchmarks/bench_scaling.py`` (knob ``scaling``) — cost and memory per particle
+  against N, with the fitted exponents;
+* ``benchmarks/bench_fclib_profile.py`` (knob ``fclib``) — the NSGS variants and Siconos
+  on the FCLIB problems, as a performance profile.
+
+``--quick`` runs every part at its small size (under 10 minutes on the 2-core machine);
+the default is the full size (about an hour). Outputs go to ``DIR/tradeoffs``,
+``DIR/scaling`` and ``DIR/fclib``, with ``DIR/index.md`` listing them and the time of
+each part. ``--record`` appends the sections to ``benchmarks/RESULTS.md``.
+
+This module's top level imports nothing heavy: the CLI loads it for ``--help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from dem.errors import InputError, RunError
+
+__all__ = ["KNOBS", "register", "run_bench"]
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+#: The knobs of bench_tradeoffs.py (kept in step with its KNOBS), then the other parts.
+TRADEOFF_KNOBS = ("thermal_chain", "thermal_punch", "nsgs", "detection", "fem", "freeze")
+KNOBS = (*TRADEOFF_KNOBS, "scaling", "fclib")
+
+
+def register(commands) -> None:
+    """Add ``bench`` to the ``demfem`` subcommands."""
+    parser = commands.add_parser(
+        "bench",
+        help="time against error of each knob, scaling with N, FCLIB performance profile",
+        description=__doc__.splitlines()[0],
+    )
+    parser.add_argument("--quick", action="store_true", help="small sizes (< 10 min)")
+    parser.add_argument("--out", type=Path, default=Path("bench-results"),
+                        help="results directory (default: ./bench-results)")  # fmt: skip
+    parser.add_argument("--only", nargs="+", metavar="KNOB", default=None,
+                        help=f"run only these: {', '.join(KNOBS)}")  # fmt: skip
+    parser.add_argument("--record", action="store_true",
+                        help="append the sections to benchmarks/RESULTS.md")  # fmt: skip
+    # The tests' size (seconds): not for users, so not in --help.
+    parser.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
+    parser.set_defaults(handler=_bench)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    size = "tiny" if args.tiny else "quick" if args.quick else "full"
+    return run_bench(args.only or list(KNOBS), size, args.out, args.record)
+
+
+def run_bench(knobs: list[str], size: str, out: Path, record: bool = False) -> int:
+    """Run the chosen parts at ``size`` ("tiny", "quick" or "full") into ``out``.
+
+    Returns 0; raises InputError for an unknown knob and RunError when a part fails
+    (its script's last error line in the message).
+    """
+    unknown = [k for k in knobs if k not in KNOBS]
+    if unknown:
+        raise InputError("--only", unknown[0], f"must be one of {', '.join(KNOBS)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    append = [] if record else ["--no-append"]
+    tradeoffs = [k for k in knobs if k in TRADEOFF_KNOBS]
+    parts = []
+    if tradeoffs:
+        parts.append(("tradeoffs", "bench_tradeoffs.py",
+                      ["--size", size, "--out", str(out / "tradeoffs"), "--only", *tradeoffs]))  # fmt: skip
+    if "scaling" in knobs:
+        parts.append(
+            ("scaling", "bench_scaling.py", ["--size", size, "--out", str(out / "scaling")])
+        )
+    if "fclib" in knobs:
+        parts.append(
+            ("fclib", "bench_fclib_profile.py", ["--size", size, "--out", str(out / "fclib")])
+        )
+    index = [f"# demfem bench ({size})", "", "| part | wall time [s] | outputs |", "|---|---|---|"]
+    started_all = time.perf_counter()
+    for name, script, arguments in parts:
+        print(f"demfem bench: {name} ({script} {' '.join(arguments)})", flush=True)
+        started = time.perf_counter()
+        process = subprocess.run([sys.executable, str(BENCHMARKS / script), *arguments, *append],
+                                 capture_output=True, text=True)  # fmt: skip
+        elapsed = time.perf_counter() - started
+        (out / f"{name}.log").write_text(process.stdout + process.stderr)
+        if process.returncode != 0:
+            last = (process.stderr.strip().splitlines() or ["no message"])[-1]
+            raise RunError(f"bench part {name} failed (exit {process.returncode}): {last}; "
+                           f"log in {out / f'{name}.log'}")  # fmt: skip
+        outputs = sorted(
+            p.name for p in (out / name).glob("*") if p.suffix in (".md", ".png", ".csv")
+        )
+        index.append(f"| {name} | {elapsed:.1f} | {', '.join(outputs)} |")
+        print(f"demfem bench: {name} done in {elapsed:.1f} s", flush=True)
+    total = time.perf_counter() - started_all
+    index += ["", f"Total: {total:.1f} s.", ""]
+    (out / "index.md").write_text("\n".join(index))
+    print(f"demfem bench: all done in {total:.1f} s; {out / 'index.md'}")
+    return 0
