@@ -176,6 +176,22 @@ class Detector:
         return self.alert_distance + self.skin
 
     @property
+    def coverage(self) -> float:
+        """Smallest gap [m] a pair missing from the table can have now: threshold − 2·moved.
+
+        A pair left out at the last rebuild had a gap above the threshold, and each of its
+        bodies moved at most ``moved`` since (a wall row: threshold − moved, more). A step
+        whose bodies approach each other by less than this cannot close a missing pair.
+        """
+        return self.threshold - 2.0 * self.moved
+
+    def widen(self, skin: float) -> None:
+        """Raise the skin to ``skin`` [m] (never lower it) and make the next update rebuild
+        (which restores the full coverage, alert_distance + skin)."""
+        self.skin = max(self.skin, _non_negative("detector.skin", skin))
+        self.invalidate()
+
+    @property
     def nbytes(self) -> int:
         """Bytes held by the detector's own buffers (cells, slots, references), not the table."""
         buffers = (

@@ -9,6 +9,10 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    force-driven punch; a velocity-driven punch moves by (1 − θ) Δt v_p, then θ Δt v_p.
 3. **Detection** at q_m (:class:`dem.detection.Detector`): candidates with their gaps g,
    normals n (antagonist → candidate); those with g ≤ alert distance enter the solver.
+   After the solve (6), if the bodies approach each other by more than the table covers
+   (2·max|v_{k+1}|·Δt > :attr:`~dem.detection.Detector.coverage`: a pair missing from the
+   table could close unseen), the skin is widened to twice that travel and the step
+   redone from here (at most ``MAX_DETECTION_ROUNDS`` detections; StepReport.widened_skin).
 4. **Free velocity**: v_free = v_k + Δt g (gravity; spins unchanged: no torques).
 5. **Local frames and Delassus blocks** (diagonal for spheres, see dem/_kernels/nscd.py).
 6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses)
@@ -31,11 +35,15 @@ approaching (u_n^k < 0), s = −e |u_n^k| (Newton's law; the bodies then rebound
 closing the last g⁺ — an O(Δt) position error, the velocity exact).
 
 **Penetration bound.** For g ≥ 0 the next middle gap is g + Δt u_n ≥ 0, and for g < 0 it
-is at least (1 − β) g: a converged step never deepens an overlap beyond the solver's
-tolerance on u_n (ε, about ``tolerance`` × the largest relative speed) times Δt and the
-curvature of the contact over the step (|u_t|² Δt² / (2 (R_i + R_j)) for a rolling or
-sliding pair); overlaps left by these decay by the factor 1 − β a step, to a level of
-order ε Δt / β on persistent contacts. The end-of-step gap is g + θ Δt u_n.
+is at least (1 − β) g: a step never deepens an overlap beyond the solver's violation of
+the law, ε = max(0, −(u_n + s)) over the solved contacts (StepReport.violation), times Δt,
+plus the curvature of the contact over the step (|u_t|² Δt² / (2 (R_i + R_j)) for a
+rolling or sliding pair); overlaps left by these decay by the factor 1 − β a step, to a
+level of order ε Δt / β on persistent contacts. The end-of-step gap is g + θ Δt u_n.
+The sweeps stop on the change of the impulses, not on ε: in a deep bed at rest
+Gauss–Seidel's impulses change slowly while ε stays near 1.5 % of g Δt (measured on the
+flagship's 1000-grain bed, tolerance 1e-4, docs/stress.md), so the persistent overlap is
+about 0.3 g Δt²: 3 µm at Δt = 1e-3 s, 0.3 mm at Δt = 1e-2 s (beyond the blow-up check).
 """
 
 from __future__ import annotations
@@ -53,6 +61,11 @@ from dem.scene import Scene
 
 #: Rounds of active-set growth allowed in one step (each resumes the sweeps).
 MAX_ACTIVE_SET_ROUNDS = 10
+#: Detections allowed in one step: the first, then up to two with a widened skin.
+MAX_DETECTION_ROUNDS = 3
+#: A widened skin is this many times the step's travel: the table then covers the next
+#: step's travel too before the displacement rule (skin/2) rebuilds it.
+SKIN_MARGIN = 2.0
 
 __all__ = ["NscdParameters", "StepReport", "contact_friction", "nscd_step", "punch_drive_velocity"]
 
@@ -115,6 +128,15 @@ class StepReport:
     reach : 2·max|v|·Δt / (alert distance + skin): above 1, two particles may approach
         each other by more than the candidate table covers within one step, so a contact
         can be missed (raise ``detection.skin``)
+    widened_skin : the skin [m] the step widened the detector to (0: not widened): the
+        solved velocities approached two bodies by more than the table covered, so the
+        step was redone with a table that does
+    covered : whether the step's travel (2·max|v|·Δt) is within the detector's coverage
+        (:attr:`dem.detection.Detector.coverage`); False only when
+        ``MAX_DETECTION_ROUNDS`` widenings did not suffice: a contact may have been missed
+    violation : ε, the largest violation of the gap-shifted law max(0, −(u_n + s)) over the
+        solved contacts [m/s]: this step deepened a middle gap by at most ε·Δt (see the
+        module docstring's penetration bound)
     """
 
     iterations: int
@@ -127,6 +149,9 @@ class StepReport:
     wall_force: np.ndarray
     min_gap: float
     reach: float
+    widened_skin: float = 0.0
+    covered: bool = True
+    violation: float = 0.0
 
 
 def punch_drive_velocity(scene: Scene, dt: float) -> float:
@@ -193,9 +218,101 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
             (1.0 - theta) * dt * (punch_velocity if prescribed else start_punch_velocity)
         )
 
-    # 3. Detection at the middle configuration.
-    table = detector.update(bodies, scene.walls, punch, table=scene.candidates)
+    # 3. Detection at the middle configuration, then 4–6 over its table. When the solved
+    # velocities approach two bodies by more than the table is known to cover (a pair
+    # missing from it could close unseen), the skin is widened to cover that travel and the
+    # step is redone from the detection (the previous table's impulses still warm-start it).
+    previous_table = scene.candidates
+    widened_skin = 0.0
+    iterations = 0
+    for detection_round in range(1, MAX_DETECTION_ROUNDS + 1):
+        table = detector.update(bodies, scene.walls, punch, table=previous_table)
+        solution = _solve(
+            scene, table, params, inv_mass, inv_inertia, punch_inv_mass, start_velocity,
+            start_spin, start_punch_velocity, punch_velocity.copy(),
+        )  # fmt: skip
+        iterations += solution.iterations
+        travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
+        if travel <= detector.coverage or detection_round == MAX_DETECTION_ROUNDS:
+            break
+        widened_skin = max(detector.skin, SKIN_MARGIN * travel)
+        detector.widen(widened_skin)  # and rebuild: the displacement since the last one is gone
     scene.candidates = table
+    velocity, spin, punch_velocity = solution.velocity, solution.spin, solution.punch_velocity
+    impulse, solved, frame = solution.impulse, solution.solved, solution.frame
+    n_all = table.count
+
+    table.impulse[:] = impulse
+    table.status[:] = solution.status
+
+    # 7. Update.
+    bodies.velocity[:] = velocity
+    bodies.spin[:] = spin
+    bodies.position += theta * dt * velocity
+    if punch is not None:
+        punch.velocity[:] = punch_velocity
+        punch.centre += theta * dt * punch_velocity
+    scene.time += dt
+    scene.step += 1
+
+    # Report: forces from the global impulses P = Σ_k r_k frame_k (antagonist on candidate).
+    global_impulse = np.einsum("ak,akd->ad", impulse, frame) if n_all else np.zeros((0, dim))
+    on_punch = table.kind == SPHERE_PUNCH
+    on_walls = table.kind == SPHERE_WALL
+    end_gap = table.gap + theta * dt * solution.end_u_n
+    return StepReport(
+        iterations=int(iterations),
+        residual=solution.residual,
+        converged=bool(solution.residual <= params.tolerance),
+        candidates=table.count,
+        solved=int(np.count_nonzero(solved)),
+        contacts=int(np.count_nonzero(impulse[:, 0] > 0.0)) if n_all else 0,
+        punch_force=float(-global_impulse[on_punch, -1].sum() / dt),
+        wall_force=global_impulse[on_walls].sum(axis=0) / dt,
+        min_gap=float(end_gap[solved].min()) if solved.any() else np.inf,
+        reach=_reach(bodies.velocity, punch_velocity, dt, detector.threshold),
+        widened_skin=widened_skin,
+        covered=bool(travel <= detector.coverage),
+        violation=solution.violation,
+    )
+
+
+@dataclass
+class _Solution:
+    """Velocities and impulses of one solve of a step (steps 4–6) over one table."""
+
+    velocity: np.ndarray
+    spin: np.ndarray
+    punch_velocity: np.ndarray
+    impulse: np.ndarray
+    status: np.ndarray
+    solved: np.ndarray
+    end_u_n: np.ndarray
+    frame: np.ndarray
+    iterations: int
+    residual: float
+    violation: float
+
+
+def _solve(
+    scene: Scene,
+    table,
+    params: NscdParameters,
+    inv_mass: np.ndarray,
+    inv_inertia: np.ndarray,
+    punch_inv_mass: float,
+    start_velocity: np.ndarray,
+    start_spin: np.ndarray,
+    start_punch_velocity: np.ndarray,
+    punch_velocity: np.ndarray,
+) -> _Solution:
+    """Steps 4–6 of :func:`nscd_step` over ``table`` (at the middle configuration);
+    ``punch_velocity`` is the punch's velocity of the step before the solve (updated in
+    place for a force-driven punch)."""
+    dt = params.dt
+    bodies = scene.bodies
+    dim = scene.dim
+    movable = ~bodies.fixed
 
     # 5. Local frames and the diagonal of the Delassus blocks, for every candidate.
     n_all = table.count
@@ -271,39 +388,22 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
         warm = np.zeros(0, dtype=np.int64)  # impulses already in the velocities; new rows at 0
         impulse[reached] = 0.0
 
-    table.impulse[:] = impulse
-    table.status[:] = status
+    # How far the solved velocities break the law u_n + s ≥ 0 (the sweeps stop on the change
+    # of the impulses, not on this): each step deepens a middle gap by at most Δt times it.
+    broken = np.maximum(-(end_u_n + shift), 0.0)[solved]
+    violation = float(broken.max()) if broken.size else 0.0
+    return _Solution(
+        velocity, spin, punch_velocity, impulse, status, solved, end_u_n, frame,
+        int(iterations), float(residual), violation,
+    )  # fmt: skip
 
-    # 7. Update.
-    bodies.velocity[:] = velocity
-    bodies.spin[:] = spin
-    bodies.position += theta * dt * velocity
-    if punch is not None:
-        punch.velocity[:] = punch_velocity
-        punch.centre += theta * dt * punch_velocity
-    scene.time += dt
-    scene.step += 1
 
-    # Report: forces from the global impulses P = Σ_k r_k frame_k (antagonist on candidate).
-    global_impulse = np.einsum("ak,akd->ad", impulse, frame) if n_all else np.zeros((0, dim))
-    on_punch = table.kind == SPHERE_PUNCH
-    on_walls = table.kind == SPHERE_WALL
-    end_gap = table.gap + theta * dt * end_u_n
-    return StepReport(
-        iterations=int(iterations),
-        residual=float(residual),
-        converged=bool(residual <= params.tolerance),
-        candidates=table.count,
-        solved=int(np.count_nonzero(solved)),
-        contacts=int(np.count_nonzero(impulse[:, 0] > 0.0)) if n_all else 0,
-        punch_force=float(-global_impulse[on_punch, -1].sum() / dt),
-        wall_force=global_impulse[on_walls].sum(axis=0) / dt,
-        min_gap=float(end_gap[solved].min()) if solved.any() else np.inf,
-        reach=_reach(bodies.velocity, punch_velocity, dt, detector.threshold),
-    )
+def _fastest(velocity: np.ndarray, punch_velocity: np.ndarray) -> float:
+    """The largest speed of a particle or of the punch [m/s]."""
+    fastest = float(np.sqrt(np.max(np.sum(velocity**2, axis=1)))) if velocity.size else 0.0
+    return max(fastest, float(np.linalg.norm(punch_velocity)))
 
 
 def _reach(velocity: np.ndarray, punch_velocity: np.ndarray, dt: float, threshold: float) -> float:
-    fastest = float(np.sqrt(np.max(np.sum(velocity**2, axis=1)))) if velocity.size else 0.0
-    fastest = max(fastest, float(np.linalg.norm(punch_velocity)))
+    fastest = _fastest(velocity, punch_velocity)
     return 2.0 * fastest * dt / threshold if threshold > 0 else np.inf

@@ -67,3 +67,75 @@ class Stepper:
     def contact_forces(self) -> np.ndarray:
         """Normal force r_n/Δt of every candidate of the last step [N]."""
         return self.scene.candidates.impulse[:, 0] / self.parameters.dt
+
+
+# ---------------------------------------------------------------- stress helpers
+def mechanical_energy(scene: Scene) -> float:
+    """Kinetic plus gravitational potential energy of the particles [J] (zero at the floor)."""
+    bodies = scene.bodies
+    kinetic = 0.5 * np.sum(bodies.mass * np.sum(bodies.velocity**2, axis=1))
+    kinetic += 0.5 * np.sum(bodies.inertia * np.sum(bodies.spin**2, axis=1))
+    potential = -np.sum(bodies.mass * (bodies.position @ scene.gravity))
+    return float(kinetic + potential)
+
+
+def penetration_bound(violation: float, dt: float, overlap_correction: float) -> float:
+    """Deepest persistent overlap [m] the gap-shifted law allows (dem/nscd.py docstring).
+
+    A step deepens a middle gap by at most ε·Δt (ε the solve's violation of u_n + s ≥ 0
+    [m/s], StepReport.violation) and undoes the fraction β of an overlap, so overlaps stay
+    below ε·Δt/β. Curvature of rolling pairs adds |u_t|²Δt²/(2(R_i + R_j)) a step, which
+    the tests keep negligible (resting beds) or add themselves.
+    """
+    return violation * dt / max(overlap_correction, 1e-300)
+
+
+class RecordingSimulation:
+    """A :class:`dem.simulation.Simulation` of a case that keeps every step's report and
+    every message it logs (on top of its run directory, when it has one).
+
+    ``reports`` holds (phase, StepReport) per NSCD step, ``messages`` (level, text).
+    """
+
+    def __init__(self, case, scene=None, run_dir=None) -> None:
+        from dem.build import build_scene
+        from dem.simulation import Simulation
+
+        recorder = self
+
+        class _Simulation(Simulation):
+            def _check_blow_up(self, report, snapshot, phase):
+                recorder.reports.append((phase, report))
+                super()._check_blow_up(report, snapshot, phase)
+
+            def _info(self, message, *args):
+                recorder.messages.append(("info", message % args))
+                super()._info(message, *args)
+
+            def _warn(self, message, *args):
+                recorder.messages.append(("warning", message % args))
+                super()._warn(message, *args)
+
+        self.reports: list[tuple[str, StepReport]] = []
+        self.messages: list[tuple[str, str]] = []
+        self.simulation = _Simulation(case, build_scene(case) if scene is None else scene, run_dir)
+
+    @property
+    def scene(self) -> Scene:
+        return self.simulation.scene
+
+    def run(self):
+        """Run the case; returns the RunError raised, or None."""
+        from dem.errors import RunError
+
+        try:
+            self.simulation.run()
+        except RunError as error:
+            return error
+        return None
+
+    def phase_reports(self, phase: str | None = None) -> list[StepReport]:
+        return [report for name, report in self.reports if phase is None or name == phase]
+
+    def warnings(self) -> list[str]:
+        return [text for level, text in self.messages if level == "warning"]
