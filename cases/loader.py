@@ -29,6 +29,7 @@ from cases.schema import (
     ContactLawsSpec,
     DetectionSpec,
     HeatSpec,
+    LatticeSpec,
     MaterialSpec,
     MechanicsSpec,
     OutputSpec,
@@ -42,8 +43,42 @@ from dem.errors import InputError
 
 __all__ = ["Case", "apply_override", "load_case", "parse_case", "write_case"]
 
-# Derived defaults: (section, key) -> function of the resolved tables (file units).
+def _lattice(tables: dict):
+    from dem.packing import lattice_geometry
+
+    lattice = tables["lattice"]
+    return lattice_geometry(
+        lattice["kind"], lattice["columns"], lattice["rows"], tables["box"]["size"]
+    )
+
+
+def _particle_count(tables: dict) -> object:
+    particles = tables["particles"]
+    if particles["initial"] == "lattice":
+        return _lattice(tables).count
+    if particles["initial"] == "list":
+        return len(particles["positions"])
+    return MISSING
+
+
+def _particle_radius(pick) -> object:
+    def derive(tables: dict) -> object:
+        particles = tables["particles"]
+        if particles["initial"] == "lattice":
+            return _lattice(tables).radius
+        if particles["initial"] == "list" and particles["radii"]:
+            return float(pick(particles["radii"]))
+        return MISSING
+
+    return derive
+
+
+# Derived defaults: (section, key) -> function of the resolved tables (file units); MISSING
+# when the key has no derived value in this case (it is then required).
 _DERIVED = {
+    ("particles", "count"): _particle_count,
+    ("particles", "radius_min"): _particle_radius(min),
+    ("particles", "radius_max"): _particle_radius(max),
     ("detection", "alert_distance"): lambda tables: 0.1 * tables["particles"]["radius_min"],
     ("detection", "skin"): lambda tables: 0.5 * tables["particles"]["radius_min"],
     ("heat", "wall_conductance"): lambda tables: tables["heat"]["constant_conductance"],
@@ -57,7 +92,8 @@ _DERIVED = {
 class Case:
     """A validated case; SI units, temperatures in K.
 
-    ``punch`` is None when the case has no punch. ``resolved`` holds the same case in the
+    ``punch`` is None when the case has no punch; ``lattice`` is read only when
+    ``particles.initial = "lattice"`` (defaults otherwise). ``resolved`` holds the same case in the
     file's units (°C), every default filled in; ``source`` is the file it came from (None
     for a case parsed from text), against which relative paths are resolved.
     """
@@ -75,6 +111,7 @@ class Case:
     run: RunSpec
     output: OutputSpec
     compare: CompareSpec
+    lattice: LatticeSpec
     resolved: dict
     source: Path | None = None
 
@@ -179,8 +216,9 @@ def _validate(raw: dict, source: Path | None) -> Case:
             raise InputError(f"materials.{name}", table, "must be a table [materials.NAME]")
         resolved["materials"][name] = _fill(f"materials.{name}", table, MaterialSpec, dim, resolved)
     for section in (
-        "particles",
         "box",
+        "lattice",
+        "particles",
         "contact_laws",
         "air",
         "mechanics",
@@ -201,7 +239,31 @@ def _validate(raw: dict, source: Path | None) -> Case:
             _section(raw, "punch", PunchSpec, resolved, dim)
 
     _cross_checks(resolved, dim)
+    if resolved["particles"]["initial"] == "lattice":
+        _lattice_conductances(raw, resolved)
+    elif "lattice" not in raw:
+        del resolved["lattice"]  # not a lattice case: the section's defaults are noise
     return _typed(resolved, source)
+
+
+def _lattice_conductances(raw: dict, resolved: dict) -> None:
+    """A lattice case's H and H_w come from ``lattice.conductivity`` (held fixed when the
+    lattice is refined); a file or override giving other values is an error."""
+    heat = resolved["heat"]
+    if heat["conductance"] != "constant":
+        raise InputError(
+            "heat.conductance", heat["conductance"],
+            "must be 'constant' when particles.initial = 'lattice' (H is set from lattice.conductivity)",
+        )  # fmt: skip
+    h, h_wall = _lattice(resolved).conductances(resolved["lattice"]["conductivity"])
+    given = raw.get("heat", {})
+    for name, value in (("constant_conductance", h), ("wall_conductance", h_wall)):
+        if name in given and not math.isclose(given[name], value, rel_tol=1e-9):
+            raise InputError(
+                f"heat.{name}", given[name],
+                f"is set by lattice.conductivity in a lattice case (to {value:.6g} W/K here); leave it out",
+            )  # fmt: skip
+        heat[name] = value
 
 
 def _section(raw: dict, name: str, spec: type, resolved: dict, dim: int | None) -> dict:
@@ -224,10 +286,13 @@ def _fill(where: str, table: dict, spec: type, dim: int | None, resolved: dict) 
     out: dict[str, Any] = {}
     for name, f in by_key.items():
         path = f"{where}.{name}"
+        derived = MISSING
+        if name not in table and (where, name) in _DERIVED:
+            derived = _DERIVED[(where, name)]({**resolved, where: out})
         if name in table:
             value = _check_type(path, table[name], f, dim)
-        elif (where, name) in _DERIVED:
-            value = _DERIVED[(where, name)]({**resolved, where: out})
+        elif derived is not MISSING:
+            value = derived
         elif f.default is not MISSING:
             value = f.default
         elif f.default_factory is not MISSING:
@@ -258,6 +323,16 @@ def _check_type(path: str, value: object, f, dim: int | None) -> object:
         if not all(math.isfinite(v) for v in value):
             raise InputError(path, value, "every component must be finite (no NaN or inf)")
         return [float(v) for v in value]
+    if kind == "points":
+        if not isinstance(value, list) or not all(
+            isinstance(p, list) and all(_is_number(v) for v in p) for p in value
+        ):
+            raise InputError(path, value, "must be a list of points [x, y] (or [x, y, z])")
+        if dim is not None and any(len(p) != dim for p in value):
+            raise InputError(path, value, f"every point must have {dim} components (case.dim = {dim})")
+        if not all(math.isfinite(v) for p in value for v in p):
+            raise InputError(path, value, "every component must be finite (no NaN or inf)")
+        return [[float(v) for v in p] for p in value]
     if kind == "floats":
         if not isinstance(value, list) or not all(_is_number(v) for v in value):
             raise InputError(path, value, "must be a list of numbers")
@@ -311,6 +386,29 @@ def _cross_checks(resolved: dict, dim: int) -> None:
         )
     if particles["initial"] == "packed" and not particles["packed_state"]:
         raise InputError("particles.packed_state", "", "required when particles.initial = 'packed'")
+    if particles["initial"] == "list":
+        count = len(particles["positions"])
+        if count == 0:
+            raise InputError("particles.positions", [], "required when particles.initial = 'list'")
+        if particles["count"] != count:
+            raise InputError(
+                "particles.count", particles["count"], f"must equal len(particles.positions) = {count}"
+            )  # fmt: skip
+        if len(particles["radii"]) not in (1, count):
+            raise InputError(
+                "particles.radii", particles["radii"], f"must hold 1 or {count} values (one per position)"
+            )  # fmt: skip
+        if particles["temperatures_celsius"] and len(particles["temperatures_celsius"]) != count:
+            raise InputError(
+                "particles.temperatures_celsius", particles["temperatures_celsius"],
+                f"must hold {count} values (one per position), or none",
+            )  # fmt: skip
+    else:
+        for name in ("positions", "radii", "temperatures_celsius"):
+            if particles[name]:
+                raise InputError(
+                    f"particles.{name}", particles[name], "is read only when particles.initial = 'list'"
+                )  # fmt: skip
     names = [
         ("particles.material", particles["material"]),
         ("box.material", resolved["box"]["material"]),
@@ -333,11 +431,12 @@ def _cross_checks(resolved: dict, dim: int) -> None:
     walls = ("left", "right", "bottom", "top")
     if dim == 3:
         walls = ("left", "right", "front", "back", "bottom", "top")
-    for name in resolved["box"]["adiabatic"]:
-        if name not in walls:
-            raise InputError(
-                "box.adiabatic", name, f"no such wall; the walls are {', '.join(walls)}"
-            )
+    for key_name in ("adiabatic", "hot_walls"):
+        for name in resolved["box"][key_name]:
+            if name not in walls:
+                raise InputError(
+                    f"box.{key_name}", name, f"no such wall; the walls are {', '.join(walls)}"
+                )
     for k, pair in enumerate(resolved["contact_laws"]["pair"]):
         pair_names = pair["materials"]
         if len(pair_names) != 2 or not all(isinstance(n, str) for n in pair_names):
@@ -355,9 +454,12 @@ def _typed(resolved: dict, source: Path | None) -> Case:
         for f in fields(spec):
             value = table[file_key(f)]
             if f.metadata.get("celsius"):
-                value = value + CELSIUS_TO_KELVIN
+                if isinstance(value, list):
+                    value = tuple(v + CELSIUS_TO_KELVIN for v in value)
+                else:
+                    value = value + CELSIUS_TO_KELVIN
             elif isinstance(value, list):
-                value = tuple(value)
+                value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
             values[f.name] = value
         return spec(**values)
 
@@ -380,6 +482,7 @@ def _typed(resolved: dict, source: Path | None) -> Case:
         run=build(RunSpec, resolved["run"]),
         output=build(OutputSpec, resolved["output"]),
         compare=build(CompareSpec, resolved["compare"]),
+        lattice=build(LatticeSpec, resolved.get("lattice") or _fill("lattice", {}, LatticeSpec, None, resolved)),
         resolved=resolved,
         source=source,
     )

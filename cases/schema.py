@@ -25,6 +25,7 @@ __all__ = [
     "ContactLawsSpec",
     "DetectionSpec",
     "HeatSpec",
+    "LatticeSpec",
     "MaterialSpec",
     "MechanicsSpec",
     "OutputSpec",
@@ -164,22 +165,52 @@ class BoxSpec:
     adiabatic: list = key(
         [], doc="names of the walls that conduct no heat (left, right, bottom, top; front, back in 3D)"
     )  # fmt: skip
+    hot_walls: list = key(
+        [], doc="names of the walls held at `hot_temperature` instead of `temperature` (a hot and a cold wall)"
+    )  # fmt: skip
+    hot_temperature: float = key(
+        100.0, unit="K", celsius=True, check=above_absolute_zero,
+        doc="temperature of the walls named in `hot_walls` (from the start of heating)",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
 class ParticlesSpec:
-    count: int = key(doc="number of particles N", check=positive)
+    initial: str = key(
+        "loose", check=one_of("loose", "packed", "lattice", "list"),
+        doc="'loose': a seeded jittered lattice filled from the floor; 'packed': read `packed_state`;"
+        " 'lattice': the Bravais lattice of `[lattice]`; 'list': the `positions` and `radii` given",
+    )  # fmt: skip
+    positions: list = key(
+        [], unit="m", kind="points",
+        doc="'list': the centres, one [x, y] (or [x, y, z]) per particle",
+    )  # fmt: skip
+    radii: list = key(
+        [], unit="m", kind="floats", check=positive_vector,
+        doc="'list': the radius of each particle (one value: every particle)",
+    )  # fmt: skip
+    count: int = key(
+        doc="number of particles N", check=positive,
+        derived="required, except: the lattice's site count ('lattice'), len(positions) ('list')",
+    )  # fmt: skip
     radius_min: float = key(
-        unit="m", doc="smallest radius R_min (radii uniform in [R_min, R_max])", check=positive
-    )
-    radius_max: float = key(unit="m", doc="largest radius R_max", check=positive)
+        unit="m", doc="smallest radius R_min (radii uniform in [R_min, R_max])", check=positive,
+        derived="required, except: half the lattice spacing ('lattice'), min(radii) ('list')",
+    )  # fmt: skip
+    radius_max: float = key(
+        unit="m", doc="largest radius R_max", check=positive,
+        derived="required, except: half the lattice spacing ('lattice'), max(radii) ('list')",
+    )  # fmt: skip
     material: str = key(doc="material of the particles (a name under [materials])")
     temperature: float = key(
         20.0, unit="K", celsius=True, check=above_absolute_zero, doc="initial temperature"
     )
-    initial: str = key(
-        "loose", check=one_of("loose", "packed"),
-        doc="'loose': a seeded jittered lattice filled from the floor; 'packed': read `packed_state`",
+    temperatures: list = key(
+        [], unit="K", celsius=True, kind="floats",
+        check=Check("a list of values above absolute zero (> -273.15 °C)",
+                    lambda v: all(x > -CELSIUS_TO_KELVIN for x in v)),
+        doc="initial temperature of each particle, in the order of `positions` ('list' only;"
+        " empty: every particle at `temperature`)",
     )  # fmt: skip
     packed_state: str = key(
         "", doc="state file (path relative to the case file) read when initial = 'packed'"
@@ -192,6 +223,33 @@ class ParticlesSpec:
         1.0e-2, unit="-", check=nonnegative,
         doc="largest overlap accepted in a starting state, as a fraction of R_min (a bed deposited"
         " by the NSCD mechanics keeps overlaps of a few µm from its fastest collisions)",
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class LatticeSpec:
+    kind: str = key(
+        "square", check=one_of("square", "triangular", "cubic"),
+        doc="'square' or 'triangular' (2D), 'cubic' (simple cubic, 3D)",
+    )  # fmt: skip
+    columns: int = key(
+        10, check=Check(">= 2", lambda v: v >= 2),
+        doc="sites along x, wall to wall: the first and last touch the left and right walls,"
+        " which sets the spacing d (dem.packing.lattice_geometry)",
+    )  # fmt: skip
+    rows: int = key(
+        0, check=nonnegative,
+        doc="sites along y (and z in 3D); 0: as many as fit in the box",
+    )  # fmt: skip
+    conductivity: float = key(
+        1.0e-3, unit="W/K (2D), W/(m·K) (3D)", check=positive,
+        doc="K of the lattice, held fixed under refinement: sets H = K (square), K/√3"
+        " (triangular), K·d (cubic), and H_w = 2K·d^(dim−2), a perfectly conducting wall",
+    )  # fmt: skip
+    capacity: float = key(
+        2.0e4, unit="J/(K·m²) (2D), J/(K·m³) (3D)", check=positive,
+        doc="C of the lattice, held fixed under refinement: each particle's m·c_p is C times"
+        " its lattice cell (d², √3/2·d², d³); its mass stays the material's",
     )  # fmt: skip
 
 
@@ -252,6 +310,11 @@ class MechanicsSpec:
     gravity: float = key(
         9.81, unit="m/s²", doc="gravitational acceleration, along −e_vertical", check=nonnegative
     )
+    incline_degrees: float = key(
+        0.0, unit="°", check=Check("in [0, 90)", lambda v: 0 <= v < 90),
+        doc="gravity tilted by α towards +x: the floor is an incline of angle α"
+        " (g = g·(sin α, …, −cos α))",
+    )  # fmt: skip
     tolerance: float = key(
         1.0e-4, unit="-", doc="convergence tolerance of the Gauss–Seidel solver", check=positive
     )
@@ -412,6 +475,7 @@ SECTIONS: dict[str, tuple[type, bool, str]] = {
     "contact_laws": (ContactLawsSpec, False, "friction and restitution"),
     "box": (BoxSpec, True, "the box and its walls"),
     "particles": (ParticlesSpec, True, "the particles"),
+    "lattice": (LatticeSpec, False, "the Bravais lattice of `particles.initial = 'lattice'`"),
     "punch": (
         PunchSpec,
         False,

@@ -1,10 +1,18 @@
 """From a validated case to a scene: materials, particles, walls and the punch.
 
 ``build_scene(case)`` is the one place where a case's numbers become a :class:`Scene`.
-Particles come from a seeded loose packing (``particles.initial = "loose"``) or from a
-packed state file (``"packed"``); either way the starting state is checked: every value
-finite, every particle inside the box, no overlap beyond ``particles.overlap_tolerance``,
-the punch inside the box and clear of the particles.
+Particles come from a seeded loose packing (``particles.initial = "loose"``), a packed
+state file (``"packed"``), a Bravais lattice (``"lattice"``, :func:`dem.packing.lattice_geometry`:
+each particle's heat capacity set to ``lattice.capacity`` times its lattice cell, so C is
+held fixed under refinement) or the positions and radii listed in the case (``"list"``);
+either way the starting state is checked: every value finite, every particle inside the
+box, no overlap beyond ``particles.overlap_tolerance``, the punch inside the box and clear
+of the particles. A lattice or listed start, which no deposition precedes, gets its
+candidate table now, so that a heat-only run conducts from its first step.
+
+Walls: every wall at ``box.temperature``, those named in ``box.hot_walls`` at
+``box.hot_temperature``. Gravity: ``mechanics.gravity`` along −e_vertical, tilted by
+``mechanics.incline_degrees`` towards +x (the floor is then an incline).
 
 Punch placement: centred on the box's horizontal centre (plus ``punch.offset`` along x),
 its face ``punch.clearance`` above the bed's surface under it (:func:`surface_under`). Its mass is its
@@ -28,7 +36,7 @@ from dem.obstacles import (
     PunchDrive,
     box_walls,
 )
-from dem.packing import loose_packing
+from dem.packing import lattice_geometry, loose_packing
 from dem.scene import Scene
 
 __all__ = [
@@ -68,8 +76,12 @@ def build_scene(case: Case) -> Scene:
     dim = case.dim
     box = np.array(case.box.size, dtype=np.float64)
     gravity = np.zeros(dim)
-    gravity[-1] = -case.mechanics.gravity
+    incline = np.radians(case.mechanics.incline_degrees)
+    gravity[0] = case.mechanics.gravity * np.sin(incline)
+    gravity[-1] = -case.mechanics.gravity * np.cos(incline)
     walls = box_walls(box, materials.id_of(case.box.material), case.box.temperature)
+    for name in case.box.hot_walls:
+        walls.temperature[walls.names.index(name)] = case.box.hot_temperature
     particles = case.particles
 
     if particles.initial == "packed":
@@ -103,6 +115,27 @@ def build_scene(case: Case) -> Scene:
         bodies.velocity[:] = packed.bodies.velocity
         bodies.spin[:] = packed.bodies.spin
         time, step, candidates = packed.time, packed.step, packed.candidates
+    elif particles.initial in ("lattice", "list"):
+        if particles.initial == "lattice":
+            lattice = case.lattice
+            geometry = lattice_geometry(lattice.kind, lattice.columns, lattice.rows, box)
+            position = geometry.positions()
+            radius = np.full(geometry.count, geometry.radius)
+        else:
+            position = np.array(particles.positions, dtype=np.float64).reshape(-1, dim)
+            radius = np.broadcast_to(
+                np.array(particles.radii, dtype=np.float64), (particles.count,)
+            ).copy()
+        temperature = (
+            np.array(particles.temperatures) if particles.temperatures else particles.temperature
+        )
+        material = np.full(particles.count, materials.id_of(particles.material), dtype=np.int64)
+        bodies = Bodies.from_spheres(position, radius, material, materials, temperature)
+        if particles.initial == "lattice":
+            bodies.heat_capacity[:] = (
+                case.lattice.capacity * geometry.cell * geometry.capacity_weights()
+            )
+        time, step, candidates = 0.0, 0, None
     else:
         position, radius = loose_packing(
             particles.count,
@@ -130,6 +163,12 @@ def build_scene(case: Case) -> Scene:
         step=step,
     )
     check_start(scene, particles.overlap_tolerance * particles.radius_min)
+    if particles.initial in ("lattice", "list"):
+        from dem.detection import Detector
+
+        scene.candidates = Detector(
+            dim, box, case.detection.alert_distance, case.detection.skin
+        ).update(scene.bodies, scene.walls, None)
     if case.punch is not None:
         scene.punch = build_punch(case, scene, materials)
     return scene

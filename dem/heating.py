@@ -3,7 +3,8 @@
 :class:`HeatModel` turns a case's ``[heat]`` section into the pieces of :mod:`dem.thermal`:
 the conductance law (:mod:`dem.conductance`), the convection coefficient of every particle
 (:mod:`dem.air`, once: T_a is constant), radiation when on (:mod:`dem.radiation`), the
-reservoir schedules (walls at their temperature, adiabatic walls closed, the punch at its
+reservoir schedules (each wall at its temperature — ``box.hot_walls`` at
+``box.hot_temperature`` —, adiabatic walls closed, the punch at its
 temperature, stepped or ramped from the start of heating). The simulation calls
 :meth:`HeatModel.advance` after each mechanical step while the mechanics runs (the network
 rebuilt from that step's forces), and :meth:`HeatModel.advance` with a frozen network once
@@ -90,9 +91,10 @@ class HeatModel:
         names = scene.walls.names
         self.adiabatic = np.array([name in case.box.adiabatic for name in names], dtype=bool)
         bed = case.particles.temperature
-        wall_schedules = [TemperatureSchedule(case.box.temperature, case.box.temperature)] * len(
-            names
-        )
+        # Each wall at its own temperature (box.hot_walls), from the start of heating.
+        wall_schedules = [
+            TemperatureSchedule(float(t), float(t)) for t in scene.walls.temperature
+        ]
         punch_schedule = None
         if scene.punch is not None:
             punch_schedule = TemperatureSchedule(
