@@ -17,12 +17,18 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
+
+#: Exit code of a comparison outside its tolerances or worse than its baseline.
+EXIT_REGRESSION = 5
+#: Exit code of an interrupted run (Ctrl-C), as a shell reports SIGINT.
+EXIT_INTERRUPTED = 130
 
 __all__ = ["main"]
 
@@ -39,6 +45,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunError as error:
         print(f"demfem: run failed: {error}", file=sys.stderr)
         return EXIT_RUN_FAILED
+    except KeyboardInterrupt:
+        print("demfem: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -47,7 +56,9 @@ def _parser() -> argparse.ArgumentParser:
         description="DEM-FEM thermal validation workbench: NSCD thermal DEM of granular media "
         "and its continuum FEM reference.",
         epilog=f"Exit codes: 0 success, 2 bad command line, {EXIT_INPUT_ERROR} invalid input "
-        f"(case, value or file), {EXIT_RUN_FAILED} run stopped on a numerical failure.",
+        f"(case, value or file), {EXIT_RUN_FAILED} run stopped on a numerical failure, "
+        f"{EXIT_REGRESSION} comparison outside its tolerances or its baseline, "
+        f"{EXIT_INTERRUPTED} interrupted (Ctrl-C).",
     )
     commands = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
 
@@ -84,12 +95,40 @@ def _parser() -> argparse.ArgumentParser:
     )
     compare.add_argument("--repack", action="store_true", help="deposit a new bed first")
     compare.add_argument(
-        "--mesh-size", type=float, help="FEM element size [m] (default: 2 mean diameters)"
+        "--mesh-size", type=float, help="FEM element size [m] (default: compare.mesh_size)"
     )
     compare.add_argument(
-        "--width", type=float, help="coarse-graining cell [m] (default: 4 mean diameters)"
+        "--width", type=float, help="coarse-graining cell [m] (default: compare.width)"
+    )
+    compare.add_argument(
+        "--baseline",
+        type=Path,
+        metavar="FILE",
+        help=f"regression baseline (JSON): exit {EXIT_REGRESSION} if a metric is worse than "
+        "its baseline by more than its tolerance",
+    )
+    compare.add_argument(
+        "--report", action="store_true", help="also write the HTML report (report/index.html)"
+    )
+    compare.add_argument(
+        "--strict",
+        action="store_true",
+        help=f"exit {EXIT_REGRESSION} when the verdict fails (a metric beyond the tolerance of "
+        "the case's [compare] section); without it the verdict is reported only",
     )
     compare.set_defaults(handler=_compare)
+
+    baseline = commands.add_parser(
+        "baseline",
+        help="record a regression baseline: the case's metrics, and tolerances from the spread "
+        "over beds deposited from other seeds",
+    )
+    _case_arguments(baseline)
+    baseline.add_argument("--out", type=Path, required=True, help="the baseline file (JSON)")
+    baseline.add_argument(
+        "--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="ensemble seeds"
+    )
+    baseline.set_defaults(handler=_baseline)
 
     fclib = commands.add_parser(
         "fclib", help="solve FCLIB frictional-contact problems (HDF5) with the NSGS solver"
@@ -188,27 +227,97 @@ def _compare(args: argparse.Namespace) -> int:
     if args.repack:
         args.overrides = ["particles.initial=loose", *args.overrides]
     case = _load(args)
+    if args.baseline is not None:
+        from coupling.regression import read_baseline
+
+        read_baseline(args.baseline)  # a bad baseline is refused before the run
     out = args.out if args.out is not None else Path("runs") / case.case.name
     run_dir = RunDirectory(out, case, force=args.force)
     try:
         result = compare(case, run_dir, mesh_size=args.mesh_size, width=args.width)
-        final = result.metrics["final"]
-        penetration = result.metrics["penetration"]
-        run_dir.logger.info(
-            "comparison at %.4g s of heating: θ relative L2 %.3g, L∞ %.3g, mean |Δθ| %.3g; heat penetrates "
-            "%s (DEM) and %s (FEM) mean diameters; metrics in %s",
-            final["time"], final["relative_l2"] or float("nan"),
-            final["relative_linf"] or float("nan"), final["mean_absolute"],
-            _number(penetration["dem_diameters"]), _number(penetration["fem_diameters"]),
-            run_dir.path / "metrics.json",
-        )  # fmt: skip
+        report = None
+        if args.report:
+            from coupling.report import write_report
+
+            started = time.perf_counter()
+            report = write_report(run_dir.path)
+            result.metrics["timings"]["report"] = time.perf_counter() - started
+        run_dir.logger.info("metrics in %s", run_dir.path / "metrics.json")
     finally:
         run_dir.close()
+    print(summary_table(result.metrics))
+    if report is not None:
+        print(f"report: {report}")
+    code = EXIT_REGRESSION if args.strict and not result.metrics["verdict"]["passed"] else 0
+    if args.baseline is not None:
+        from coupling.regression import check_baseline
+
+        checks = check_baseline(result.metrics, args.baseline)
+        print(f"\nagainst the baseline {args.baseline}:")
+        print("\n".join("  " + check.line() for check in checks))
+        if not all(check.passed for check in checks):
+            print("demfem: a metric is worse than its baseline beyond its tolerance", file=sys.stderr)
+            code = EXIT_REGRESSION
+    return code
+
+
+def summary_table(metrics: dict) -> str:
+    """The end-of-comparison summary: the verdict's checks, the scales, the timings."""
+    lines = ["", "DEM against FEM, at the end of the heating window", ""]
+    lines.append(f"  {'check':<30} {'value':>10} {'tolerance':>10}  verdict")
+    for check in metrics["verdict"]["checks"]:
+        value = "n/a" if check["value"] is None else f"{check['value']:.3g}"
+        lines.append(
+            f"  {check['name']:<30} {value:>10} {check['tolerance']:>10.3g}  "
+            f"{'pass' if check['passed'] else 'FAIL'}"
+        )
+    final = metrics["final"]
+    penetration = metrics["penetration"]
+    lines += [
+        "",
+        f"  at the particle centres: relative L2 {_number(final['relative_l2'])}, "
+        f"L∞ {_number(final['relative_linf'])}, mean |Δθ| {final['mean_absolute']:.3g}",
+        f"  punch heat over the window: DEM {metrics['punch_heat']['dem']:.4g} J, "
+        f"FEM {metrics['punch_heat']['fem']:.4g} J",
+        f"  heat penetration (θ = 0.1 on the axis): DEM {_depth(penetration['dem_diameters'])}, "
+        f"FEM {_depth(penetration['fem_diameters'])}",
+        f"  radiation / convection at the punch temperature: "
+        f"{_number(metrics['radiation_over_convection'])}",
+        "  wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in metrics["timings"].items()),
+        "",
+        f"verdict: {'PASS' if metrics['verdict']['passed'] else 'FAIL'}",
+    ]
+    return "\n".join(lines)
+
+
+def _baseline(args: argparse.Namespace) -> int:
+    from cases import case_path, load_case
+    from coupling.compare import compare
+    from coupling.regression import make_baseline
+
+    path = case_path(args.case)
+    overrides = list(args.overrides)
+    if args.smoke:
+        overrides = [*load_case(path).case.smoke, *overrides]
+    overrides.append("output.vtu=false")
+    name = load_case(path).case.name
+
+    def run(extra):
+        return compare(load_case(path, extra)).metrics
+
+    baseline = make_baseline(run, name, overrides, args.seeds, progress=print)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(baseline, indent=2) + "\n")
+    print(f"baseline written to {args.out}")
     return 0
 
 
 def _number(value: float | None) -> str:
-    return "beyond the bed" if value is None else f"{value:.2g}"
+    return "n/a" if value is None else f"{value:.3g}"
+
+
+def _depth(diameters: float | None) -> str:
+    return "beyond the bed" if diameters is None else f"{diameters:.2g} mean diameters"
 
 
 def _fclib(args: argparse.Namespace) -> int:

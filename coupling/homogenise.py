@@ -24,6 +24,7 @@ particles than their area and underestimate all four fields there.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,8 +39,10 @@ __all__ = [
     "BoundaryConductance",
     "ContinuumFields",
     "boundary_conductance",
+    "KernelFields",
     "coarse_grain",
     "homogenise",
+    "kernel_homogenise",
     "virtual_conductivity",
 ]
 
@@ -120,6 +123,102 @@ def homogenise(
     return ContinuumFields(width, shape, conductivity, capacity, air, porosity, particles)
 
 
+@dataclass(frozen=True)
+class KernelFields:
+    """Continuum parameters at points (e.g. the FEM elements' centroids), :func:`kernel_homogenise`.
+
+    Attributes
+    ----------
+    width : coarse-graining width [m] (σ = width/√12)
+    conductivity : (M, d, d) K [W/K in 2D, W/(m·K) in 3D]
+    capacity : (M,) C [J/(K·m²) in 2D, J/(K·m³) in 3D]
+    air_exchange : (M,) h_a [W/(K·m²) in 2D, W/(K·m³) in 3D]
+    coverage : (M,) Z, the kernel's weight inside the domain (1 deep inside, ½ at a flat edge)
+    """
+
+    width: float
+    conductivity: np.ndarray
+    capacity: np.ndarray
+    air_exchange: np.ndarray
+    coverage: np.ndarray
+
+
+def kernel_homogenise(
+    scene: Scene,
+    conductance: np.ndarray,
+    air_conductance: np.ndarray,
+    at: np.ndarray,
+    inside: Callable[[np.ndarray], np.ndarray],
+    width: float,
+) -> KernelFields:
+    """The fields of :func:`homogenise` with a smooth kernel instead of grid cells:
+
+        K(x)   = Σ_c H_c l_c ⊗ l_c k(x − x_c) / Z(x)     (x_c the contact's midpoint)
+        C(x)   = Σ_i m_i c_p,i k(x − x_i) / Z(x)
+        h_a(x) = Σ_i H_v,i 4πR_i² k(x − x_i) / Z(x)
+        Z(x)   = ∫_Ω k(x − y) dy
+
+    with k the Gaussian of unit integral and σ = width/√12 (a grid cell's second moment),
+    cut off at 4σ. Deep inside the packing Z = 1 − e⁻⁸ (the cut-off, which the sums share)
+    and K is the grid's affine K smoothed; next to an edge of the domain Ω (the punch face,
+    the walls, the free surface) the kernel reaches outside, where there are no contacts
+    and no particles, and dividing by Z — the kernel's weight inside — keeps the fields at
+    their bulk values instead of the half that a cell cut by the edge gets. On a Bravais
+    lattice the sums are uniform to the cut-off's jump: measured 7·10⁻⁵ relative at the
+    default width of four diameters (2·10⁻³ with a 3σ cut-off, hence 4σ).
+
+    Z is integrated on a regular grid of spacing σ/3 over the box, keeping the points for
+    which ``inside`` (points (n, d) → bool (n,)) is true.
+
+    Parameters
+    ----------
+    scene, conductance, air_conductance : as :func:`homogenise`
+    at : (M, d) where the fields are wanted [m]
+    inside : the domain Ω's indicator
+    width : coarse-graining width [m], > 0
+    """
+    from scipy.spatial import cKDTree
+
+    if not (np.isfinite(width) and width > 0):
+        raise InputError("compare.width", width, "must be a positive length [m]")
+    dim = scene.dim
+    sigma = width / np.sqrt(12.0)
+    cutoff = 4.0 * sigma
+    norm = (2.0 * np.pi * sigma**2) ** (-dim / 2)
+    at = np.asarray(at, dtype=np.float64)
+    targets = cKDTree(at)
+
+    def smooth(points: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Σ_j values_j k(x − points_j) at every target x; values (n, ...)."""
+        out = np.zeros((len(at), *values.shape[1:]))
+        if len(points) == 0:
+            return out
+        near = targets.sparse_distance_matrix(cKDTree(points), cutoff, output_type="coo_matrix")
+        kernel = norm * np.exp(-0.5 * (near.data / sigma) ** 2)
+        np.add.at(out, near.row, kernel.reshape(-1, *([1] * (values.ndim - 1))) * values[near.col])
+        return out
+
+    spacing = sigma / 3.0
+    axes = [np.arange(0.5 * spacing, extent, spacing) for extent in scene.box]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+    grid = grid[inside(grid)]
+    coverage = smooth(grid, np.full(len(grid), spacing**dim))
+    if not np.all(coverage > 0):
+        raise InputError("compare.width", width, "is too small for the domain's quadrature")
+
+    bodies = scene.bodies
+    table = scene.candidates
+    pairs = table.kind == SPHERE_SPHERE
+    i, j = table.candidate[pairs], table.antagonist[pairs]
+    branch = bodies.position[i] - bodies.position[j]
+    middle = 0.5 * (bodies.position[i] + bodies.position[j])
+    tensors = conductance[pairs, None, None] * branch[:, :, None] * branch[:, None, :]
+    conductivity = smooth(middle, tensors) / coverage[:, None, None]
+    capacity = smooth(bodies.position, bodies.heat_capacity) / coverage
+    air = smooth(bodies.position, air_conductance) / coverage
+    return KernelFields(width, conductivity, capacity, air, coverage)
+
+
 def coarse_grain(
     points: np.ndarray,
     values: np.ndarray,
@@ -192,7 +291,11 @@ class BoundaryConductance:
 
 
 def boundary_conductance(
-    scene: Scene, conductance: np.ndarray, name: str, normal_conductivity: float
+    scene: Scene,
+    conductance: np.ndarray,
+    name: str,
+    normal_conductivity: float,
+    area: float | None = None,
 ) -> BoundaryConductance:
     """h_w of a wall (by name) or of the punch ("punch") from its particle contacts:
 
@@ -201,8 +304,10 @@ def boundary_conductance(
     the contacts' resistance per area, less the half cell between the wall and the first
     centres that the continuum (of normal conductivity K_nn) already models. Where that is
     ≤ 0 the wall is taken as perfectly conducting (``perfect``), as DESIGN.md says.
-    A_w is the extent of the contact points along the wall plus one mean diameter (2D),
-    or the area of their bounding rectangle so extended (3D).
+    A_w is ``area`` when given — the measure of the boundary the Robin condition acts on,
+    so that h_w over it conducts what the contacts do — and otherwise the extent of the
+    contact points along the wall plus one mean diameter (2D), or the area of their
+    bounding rectangle so extended (3D).
     """
     table = scene.candidates
     if name == "punch":
@@ -224,9 +329,10 @@ def boundary_conductance(
     diameter = 2.0 * float(scene.bodies.radius.mean())
     normal = np.abs(table.normal[rows].mean(axis=0))
     axes = [a for a in range(scene.dim) if a != int(np.argmax(normal))]
-    area = 1.0
-    for a in axes:
-        area *= float(np.ptp(points[:, a])) + diameter
+    if area is None:
+        area = 1.0
+        for a in axes:
+            area *= float(np.ptp(points[:, a])) + diameter
     inverse = area / total - (offset / normal_conductivity if normal_conductivity > 0 else np.inf)
     if not inverse > 0:
         return BoundaryConductance(name, total, area, offset, np.inf, True)

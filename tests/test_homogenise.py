@@ -10,6 +10,7 @@ from coupling.homogenise import (
     boundary_conductance,
     coarse_grain,
     homogenise,
+    kernel_homogenise,
     virtual_conductivity,
 )
 from dem.errors import InputError
@@ -144,3 +145,28 @@ def test_coarse_grain_keeps_constants_and_lattice_linear_fields():
     assert np.allclose(coarse_grain(grid, np.full(len(grid), 2.5), weights, anywhere, 4.0), 2.5)
     with pytest.raises(InputError, match="compare.width"):
         coarse_grain(grid, linear, weights, interior, 0.0)
+
+
+def test_kernel_fields_are_the_affine_ones_inside_a_lattice_and_keep_c_at_the_edges():
+    # A square lattice filling its box: inside, the smoothed Σ H l⊗l is H·I (sheet
+    # conductance) and C = m c_p / d², up to the 4σ cut-off's jump e⁻⁸ (measured 7e-5);
+    # at the walls, dividing by the kernel's weight inside the box keeps C within the
+    # lattice's own discreteness there (the centres stop d/2 short of the wall).
+    scene, h, _ = lattice_scene("square", 24, 24)
+    box = scene.box
+    inside = lambda x: np.all((x >= 0) & (x <= box), axis=1)  # noqa: E731
+    interior = np.array([[x, y] for x in (20.6 * R, 24 * R) for y in (22 * R, 27.4 * R)])
+    edge = np.array([[24 * R, 0.4 * R], [0.2 * R, 24 * R]])
+    fields = kernel_homogenise(
+        scene, h, np.zeros(scene.bodies.count), np.vstack([interior, edge]), inside, 4 * D
+    )
+    c = scene.bodies.heat_capacity[0] / D**2
+    np.testing.assert_allclose(fields.conductivity[:4], np.broadcast_to(H * np.eye(2), (4, 2, 2)),
+                               rtol=2e-4, atol=2e-4 * H)  # fmt: skip
+    np.testing.assert_allclose(fields.capacity[:4], c, rtol=2e-4)
+    # Deep inside, the kernel's weight is its integral within the 4σ cut-off, 1 − e⁻⁸, up
+    # to the σ/3 quadrature grid (measured 1e-5).
+    np.testing.assert_allclose(fields.coverage[:4], 1 - np.exp(-8), rtol=1e-3)
+    # At a wall the weight is about half and C stays near the bulk (measured within 0.4 %).
+    assert np.all(fields.coverage[4:] < 0.6)
+    np.testing.assert_allclose(fields.capacity[4:], c, rtol=0.02)
