@@ -114,20 +114,23 @@ def contact_segments(scene, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return start, end, force[keep]
 
 
-def _plane(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Particles (centres, radii, row numbers) and the axes of the figure's plane.
+def _plane(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The particles drawn (centres in the figure's plane, radii, depths, row numbers) and
+    the two axes of that plane.
 
-    2D: the x–y plane seen from +z. 3D: the vertical plane through the punch's axis
-    normal to y, cut through every particle it intersects (drawn at its section radius).
+    2D: the x–y plane seen from +z (every particle, depth 0). 3D: the slab one mean
+    diameter thick around the vertical plane through the punch's axis normal to y, seen
+    from −y, each particle at its full radius and at depth y_c − y so that the nearer
+    ones cover the farther (a single section would cut a few particles per chain only).
     """
     position, radius = scene.bodies.position, scene.bodies.radius
     if scene.dim == 2:
-        return position, radius, np.arange(len(radius)), np.array([0, 1])
+        rows = np.arange(len(radius))
+        return position, radius, np.zeros(len(radius)), rows, np.array([0, 1])
     centre = scene.punch.centre if scene.punch is not None else scene.box / 2
-    distance = np.abs(position[:, 1] - centre[1])
-    cut = np.flatnonzero(distance < radius)
-    section = np.sqrt(radius[cut] ** 2 - distance[cut] ** 2)
-    return position[cut][:, [0, 2]], section, cut, np.array([0, 2])
+    offset = position[:, 1] - centre[1]
+    rows = np.flatnonzero(np.abs(offset) < radius.mean())
+    return position[rows][:, [0, 2]], radius[rows], -offset[rows], rows, np.array([0, 2])
 
 
 def _polygons(points: np.ndarray, sizes: np.ndarray) -> np.ndarray:
@@ -145,7 +148,7 @@ def render_force_chains(
     cold: float,
     hot: float,
     *,
-    width: int = 1600,
+    width: int = 1200,
 ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
     """Render the paper's Fig. 1 off-screen: particles by temperature, contacts by force.
 
@@ -167,7 +170,7 @@ def render_force_chains(
     import pyvista as pv
 
     pv.OFF_SCREEN = True
-    centres, radii, rows, axes = _plane(scene)
+    centres, radii, depth, rows, axes = _plane(scene)
     theta = (scene.bodies.temperature[rows] - cold) / (hot - cold)
     colour = np.log10(np.clip(theta, THETA_FLOOR, 1.0))
     n = len(radii)
@@ -182,13 +185,15 @@ def render_force_chains(
                                   [low[0], high[1]]]))  # fmt: skip
         sizes.append(np.array([4]))
         cell_colour.append(np.array([0.0]))  # θ = 1 by definition
+    front = 2.0 * float(scene.bodies.radius.max())  # before every disc, towards the camera
     points = np.concatenate(polygons)
+    depths = np.concatenate([np.repeat(depth, _SIDES), np.full(len(points) - n * _SIDES, front)])
     sizes = np.concatenate(sizes)
-    bodies = pv.PolyData(np.column_stack([points, np.zeros(len(points))]), _polygons(points, sizes))
+    bodies = pv.PolyData(np.column_stack([points, depths]), _polygons(points, sizes))
     bodies.cell_data["log_theta"] = np.concatenate(cell_colour)
 
     start, end, force = contact_segments(scene, dt)
-    if scene.dim == 3:  # the contacts between two cut particles, or a cut one and an obstacle
+    if scene.dim == 3:  # the contacts between two drawn particles, or one and an obstacle
         cut = np.zeros(len(scene.bodies.radius), bool)
         cut[rows] = True
         table = scene.candidates
@@ -211,8 +216,7 @@ def render_force_chains(
         offset = across * half[:, None]
         quads = np.stack([start - offset, end - offset, end + offset, start + offset], axis=1)
         quads = quads.reshape(-1, 2)
-        lift = 1e-3 * float(scene.box.max())  # above the discs, towards the camera at +z
-        contacts = pv.PolyData(np.column_stack([quads, np.full(len(quads), lift)]),
+        contacts = pv.PolyData(np.column_stack([quads, np.full(len(quads), 1.5 * front)]),
                                _polygons(quads, np.full(len(force), 4)))  # fmt: skip
         plotter.add_mesh(contacts, color="black", lighting=False)
     box = scene.box[axes]
@@ -226,7 +230,7 @@ def render_force_chains(
     height = int(round(width * top / box[0]))
     plotter.window_size = (width, height)
     plotter.enable_parallel_projection()
-    plotter.camera.focal_point = (box[0] / 2, top / 2, 0.0)
+    plotter.camera.focal_point = (box[0] / 2, top / 2, 0.0)  # the camera at +z of the plane
     plotter.camera.position = (box[0] / 2, top / 2, 10.0 * float(box.max()))
     plotter.camera.up = (0.0, 1.0, 0.0)
     plotter.camera.parallel_scale = top / 2
@@ -246,7 +250,7 @@ def force_chain_figure(scene, dt: float, cold: float, hot: float, path: Path) ->
     image, extent = render_force_chains(scene, dt, cold, hot)
     mm = [1e3 * e for e in extent]
     aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
-    fig, ax = plt.subplots(figsize=(9.0, 9.0 * aspect + 0.8), dpi=130, layout="constrained")
+    fig, ax = plt.subplots(figsize=(9.0, 7.4 * aspect + 0.8), dpi=130, layout="constrained")
     ax.imshow(image, extent=mm, interpolation="antialiased")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("z [mm]" if scene.dim == 3 else "y [mm]")
@@ -297,8 +301,10 @@ def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Pat
     plt = _pyplot()
     points, triangles, data = _fem_section(vtu, scene)
     grid = mtri.Triangulation(1e3 * points[:, 0], 1e3 * points[:, 1], triangles)
-    width = np.ptp(points[:, 0])
-    aspect = np.ptp(points[:, 1]) / width + 0.15
+    bottom, top = np.min(points[:, 1]), np.max(points[:, 1])
+    if scene.punch is not None:
+        top = max(top, scene.punch.bounds()[1][scene.dim - 1])
+    aspect = (top - bottom) / np.ptp(points[:, 0]) + 0.15
     fig, axes = plt.subplots(1, 2, figsize=(12.0, 6.0 * aspect + 1.2), dpi=140,
                              layout="constrained", sharey=True)  # fmt: skip
     temperature = data["temperature"] - _CELSIUS
@@ -319,11 +325,7 @@ def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Pat
             low, high = (1e3 * b[[0, scene.dim - 1]] for b in scene.punch.bounds())
             ax.add_patch(Rectangle(low, *(high - low), facecolor="none", edgecolor="black",
                                    hatch="//", linewidth=1.0, label="punch"))  # fmt: skip
-    top = np.max(points[:, 1])
-    if scene.punch is not None:
-        top = max(top, scene.punch.bounds()[1][scene.dim - 1])
-    span = top - np.min(points[:, 1])
-    axes[0].set_ylim(1e3 * np.min(points[:, 1]), 1e3 * (top + 0.02 * span))
+    axes[0].set_ylim(1e3 * bottom, 1e3 * (top + 0.02 * (top - bottom)))
     axes[0].set_ylabel("z [mm]" if scene.dim == 3 else "y [mm]")
     fig.savefig(path)
     plt.close(fig)

@@ -43,7 +43,8 @@ def _chromatic(path) -> tuple[float, int]:
     such colours: 0 and 0 for a blank figure, or one with only axes, ticks and text."""
     pixels = np.asarray(Image.open(path).convert("RGB")).reshape(-1, 3).astype(int)
     coloured = pixels[pixels.max(axis=1) - pixels.min(axis=1) > 40]
-    return len(coloured) / len(pixels), len(np.unique(coloured, axis=0))
+    codes = (coloured[:, 0] << 16) | (coloured[:, 1] << 8) | coloured[:, 2]
+    return len(coloured) / len(pixels), len(np.unique(codes))
 
 
 def test_report_is_one_self_contained_file(run, capsys):
@@ -108,10 +109,9 @@ def test_every_figure_is_not_blank(run):
         assert share > 0.005 and colours > 100, (png.name, share, colours)
 
 
-def test_force_chains_span_the_colour_map_and_frame_the_punch(run):
-    data = load_run(run)
-    state = read_state(data.states[-1])
-    image, extent = render_force_chains(state, 1e-3, data.cold, data.hot, width=800)
+def _colour_shares(image: np.ndarray, extent, scene) -> tuple[float, float, float, float]:
+    """Shares of the image at the colour map's hot end, at its cold end, and black
+    (contacts), beside the punch's share of the framed region."""
     pixels = image.reshape(-1, 3).astype(int)
     cmap = matplotlib.colormaps[TEMPERATURE_MAP]
 
@@ -121,16 +121,56 @@ def test_force_chains_span_the_colour_map_and_frame_the_punch(run):
         # lookup table's rounding (a step of the map is < 4 per channel).
         return float(np.mean(np.abs(pixels - colour).max(axis=1) <= 4))
 
-    # The hot end is the punch (θ = 1, the only body at it): its share of the image is
-    # its area over the framed region, 30 mm × 20 mm of 120 mm × extent height.
-    low, high = state.punch.bounds()
-    punch_share = np.prod(high - low) / ((extent[1] - extent[0]) * (extent[3] - extent[2]))
-    # 10 %: the rim of the punch is anti-aliased and contacts onto its face are drawn over it.
-    assert share(cmap(1.0)) == pytest.approx(punch_share, rel=0.1)
+    low, high = (bound[[0, scene.dim - 1]] for bound in scene.punch.bounds())
+    punch = np.prod(high - low) / ((extent[1] - extent[0]) * (extent[3] - extent[2]))
+    return share(cmap(1.0)), share(cmap(0.0)), float(np.mean(pixels.max(axis=1) < 40)), punch
+
+
+def test_force_chains_span_the_colour_map_and_frame_the_punch(run):
+    data = load_run(run)
+    state = read_state(data.states[-1])
+    image, extent = render_force_chains(state, 1e-3, data.cold, data.hot, width=800)
+    hot, cold, black, punch = _colour_shares(image, extent, state)
+    # The hot end is the punch (θ = 1, the only body at it): its share of the image is its
+    # area over the framed region (the frame, camera and scale are right). 10 %: the rim is
+    # anti-aliased and the contacts onto its face are drawn over it.
+    assert hot == pytest.approx(punch, rel=0.1)
     # The cold end: after 20 s heat has reached a few diameters, so most of the bed is at
-    # θ below the floor (measured 0.38 of the image); contacts are black.
-    assert share(cmap(0.0)) > 0.25
-    assert np.mean(pixels.max(axis=1) < 40) > 0.01
+    # θ below the floor (measured 0.38 of the image); the contacts are black bands.
+    assert cold > 0.25
+    assert black > 0.01
+
+
+def test_force_chains_in_3d_show_the_slab_through_the_punch_axis():
+    # A loose 3D bed (no mechanics run: the figure only needs positions and a contact
+    # table), spread in y, with made-up contacts between neighbours and a hot spot below
+    # the punch.
+    from scipy.spatial import cKDTree
+
+    from cases import case_path, load_case
+    from dem.build import build_scene
+    from dem.contacts import CandidateTable
+
+    scene = build_scene(load_case(case_path("punch_3d"), ["particles.count=600"]))
+    rng = np.random.default_rng(1)
+    position, radius = scene.bodies.position, scene.bodies.radius
+    position[:, 1] = rng.uniform(radius.max(), scene.box[1] - radius.max(), len(radius))
+    pairs = cKDTree(position).query_pairs(2.2 * radius.max(), output_type="ndarray")
+    n = len(pairs)
+    impulse = np.zeros((n, 3))
+    impulse[:, 0] = rng.uniform(0.0, 1e-3, n)
+    scene.candidates = CandidateTable(
+        3, kind=np.zeros(n, np.int64), candidate=pairs[:, 0], antagonist=pairs[:, 1],
+        gap=np.zeros(n), normal=np.tile([0.0, 0.0, 1.0], (n, 1)),
+        point=position[pairs].mean(axis=1), impulse=impulse, status=np.ones(n, np.int8),
+    )  # fmt: skip
+    distance = np.linalg.norm(position - scene.punch.centre, axis=1)
+    scene.bodies.temperature = 293.15 + 980.0 * np.exp(-distance / 0.002)
+    image, extent = render_force_chains(scene, 1e-3, 293.15, 1273.15, width=600)
+    hot, cold, black, punch = _colour_shares(image, extent, scene)
+    # The cylinder seen from the side is a 2R × h rectangle; 10 % as in 2D.
+    assert hot == pytest.approx(punch, rel=0.1)
+    assert cold > 0.0 and black > 0.0
 
 
 def test_bad_run_directories_are_input_errors(tmp_path, capsys, run):
