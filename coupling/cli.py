@@ -221,7 +221,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from coupling.compare import compare
+    from coupling.compare import compare, write_metrics
     from dem.rundir import RunDirectory
 
     if args.repack:
@@ -242,6 +242,7 @@ def _compare(args: argparse.Namespace) -> int:
             started = time.perf_counter()
             report = write_report(run_dir.path)
             result.metrics["timings"]["report"] = time.perf_counter() - started
+            write_metrics(run_dir.path / "metrics.json", result.metrics)
         run_dir.logger.info("metrics in %s", run_dir.path / "metrics.json")
     finally:
         run_dir.close()

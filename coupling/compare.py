@@ -70,7 +70,7 @@ from dem.progress import Progress
 from dem.rundir import RunDirectory
 from dem.simulation import Simulation
 
-__all__ = ["ComparisonResult", "compare", "penetration_length", "verdict"]
+__all__ = ["ComparisonResult", "compare", "penetration_length", "verdict", "write_metrics"]
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W/(m²·K⁴)
 #: The DEM ledger columns kept per output (heat.csv has them all).
@@ -490,8 +490,12 @@ def _write(run_dir: RunDirectory, case: Case, problem, march: dict, metrics: dic
         "temperature": march["solver"].temperature, "theta": theta, "dem_theta": dem,
         "error": theta - dem,
     })  # fmt: skip
-    text = json.dumps(_plain(metrics), indent=2, allow_nan=False)
-    (path / "metrics.json").write_text(text + "\n")
+    write_metrics(path / "metrics.json", metrics)
+
+
+def write_metrics(path: Path, metrics: dict) -> None:
+    """``metrics.json``: plain JSON (see :func:`_plain`)."""
+    Path(path).write_text(json.dumps(_plain(metrics), indent=2, allow_nan=False) + "\n")
 
 
 def _plain(value):
