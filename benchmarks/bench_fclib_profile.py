@@ -60,6 +60,8 @@ DATA = ROOT / "tests" / "data" / "fclib"
 RUNNER = ROOT / "benchmarks" / "siconos_fclib_runner.py"
 SYSTEM_PYTHON = "/usr/bin/python3"
 TOLERANCES = (1e-4, 1e-8)
+#: Solves longer than this [s] are timed once, not repeated.
+LONG = 1.0
 CAPS = {"tiny": 200, "quick": 1000, "full": 10_000}
 #: name → (solve options, ρ factor, force the iterated local solve, sweep order)
 VARIANTS = {
@@ -116,6 +118,8 @@ def workbench(problem: Problem, variant: str, tol: float, cap: int, repeats: int
             started = time.perf_counter()
             solution = nsgs.solve(target, tol=tol, max_iter=cap, **options)
             times.append(time.perf_counter() - started)
+            if times[-1] > LONG:
+                break  # a long solve is timed once: the noise is a small part of it
     return {"sweeps": solution.iterations, "error": solution.error,
             "solved": solution.converged, "time": statistics.median(times)}  # fmt: skip
 
@@ -285,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     text = [
         "", f"## FCLIB performance profile (`benchmarks/bench_fclib_profile.py --size {args.size}`), {date}",
         "", f"Machine: {where}. {len(paths)} problems, tolerances {TOLERANCES}, at most {cap} "
-        f"sweeps (iterations), from r = 0; times are medians over {repeats} repeat(s). "
+        f"sweeps (iterations), from r = 0; times are medians over {repeats} repeat(s) (a "
+        f"solve longer than {LONG:g} s timed once). "
         f"{siconos_note} ρ(τ): fraction of the problems solved within τ × the best time.",
         "", markdown_table(summary), "", "Plot: `fclib_profile.png`; every run in "
         "`fclib_profile.csv` / below.", "", "<details><summary>every run</summary>", "",

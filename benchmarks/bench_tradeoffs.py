@@ -51,6 +51,7 @@ from tradeoff_study import Study, write_study  # noqa: E402
 
 from cases import CASES_DIR, load_case  # noqa: E402
 from dem.contacts import SPHERE_SPHERE, SPHERE_WALL  # noqa: E402
+from dem.errors import RunError  # noqa: E402
 from dem.thermal import HeatNetwork, TemperatureSchedule, ThermalParameters, ThermalStepper  # noqa: E402
 
 SIZES = ("tiny", "quick", "full")
@@ -273,12 +274,21 @@ def knob_nsgs(size: str, repeats: int) -> Study:
         )
 
     _, ref_phase, ref_force, ref_theta = one(reference_tol, reference_cap)
+    failures = []
     scale = max(ref_force.values())
     rows = [{"group": "reference", "setting": f"tol {reference_tol:g}", "time": float("nan"),
              "error": 0.0, "reference": True, "sweeps/step": ref_phase.sweeps_per_step,
              "unconverged steps": ref_phase.unconverged}]  # fmt: skip
     for group, tol, cap in plan:
-        elapsed, phase, force, theta = one(tol, cap)
+        setting = f"tol {tol:g}" if group == "tolerance" else f"cap {cap}"
+        try:
+            elapsed, phase, force, theta = one(tol, cap)
+        except RunError as error:  # the run refused to go on: a result, not a crash
+            rows.append({"group": group, "setting": setting, "tolerance": tol, "cap": cap,
+                         "time": float("nan"), "error": float("inf"),
+                         "failed": str(error).split(":")[0]})  # fmt: skip
+            failures.append(f"{setting}: {error}")
+            continue
         common = [k for k in force if k in ref_force]
         loaded = [k for k in common if ref_force[k] > 0 or force[k] > 0]
         difference = np.array([force[k] - ref_force[k] for k in loaded])
@@ -303,6 +313,7 @@ def knob_nsgs(size: str, repeats: int) -> Study:
         "reference's, over the candidate pairs both runs hold, rms and max over the largest "
         "reference force. Forces of a hyperstatic packing are not unique: a spread at "
         "converged tolerances is the non-uniqueness, and θ is the judge.",
+        *[f"Failed (the blow-up check stopped it): {f}" for f in failures],
     ]
     return Study("nsgs", "NSGS tolerance and sweep cap over the punching",
                  "max |θ − θ_ref| after the heating [-]", rows, repeats, notes)  # fmt: skip
@@ -352,18 +363,11 @@ def knob_detection(size: str, repeats: int) -> Study:
             original = detector.update
             spent = [0.0]
 
-            def update(
-                bodies,
-                walls,
-                punch,
-                original=original,
-                spent=spent,
-                check=repeat == 0,
-                detector=detector,
-            ):
+            def update(bodies, walls, *rest, original=original, spent=spent,
+                       check=repeat == 0, detector=detector, **options):  # fmt: skip
                 nonlocal missed
                 started = time.perf_counter()
-                table = original(bodies, walls, punch)
+                table = original(bodies, walls, *rest, **options)
                 spent[0] += time.perf_counter() - started
                 if check:  # once, untimed: every step against brute force
                     missed += naive_missing(bodies, walls, table, detector.alert_distance)
@@ -401,7 +405,9 @@ def knob_detection(size: str, repeats: int) -> Study:
 
 # ---------------------------------------------------------------- FEM and homogenisation
 def knob_fem(size: str, repeats: int) -> Study:
-    from coupling.compare import compare
+    import inspect
+
+    import coupling.compare as comparison
 
     duration = {"tiny": 5.0, "quick": 10.0, "full": 20.0}[size]
     base = load_case(CASES_DIR / "punch_2d.toml", [f"heat.duration={duration}",
@@ -409,25 +415,34 @@ def knob_fem(size: str, repeats: int) -> Study:
     diameter = base.particles.radius_min + base.particles.radius_max  # mean diameter, m
     meshes = {"tiny": (4.0, 2.0), "quick": (4.0, 2.0, 1.0), "full": (6.0, 4.0, 2.0, 1.0, 0.5)}[size]
     widths = {"tiny": (4.0,), "quick": (8.0, 4.0, 2.0), "full": (12.0, 8.0, 4.0, 2.0)}[size]
-    order_key = "compare.element_order"
+    with_order = "element_order" in inspect.signature(comparison.compare).parameters
+    # The DEM run is the same for every FEM setting (deterministic, same case): run it once.
+    # coupling.compare._run_dem is private; without it every call reruns the DEM (slower).
+    original_dem = getattr(comparison, "_run_dem", None)
+    dem_cache: dict = {}
+    if original_dem is not None:
+
+        def cached_dem(case, run_dir, timings):
+            if "run" not in dem_cache:
+                dem_cache["run"] = original_dem(case, run_dir, timings)
+            return dem_cache["run"]
+
+        comparison._run_dem = cached_dem
     results = {}
+    # A first comparison, untimed: the DEM run, the gmsh and scikit-fem imports, first calls.
+    comparison.compare(base, mesh_size=meshes[0] * diameter, width=widths[0] * diameter)
 
     def run(mesh_factor, width_factor, order=1):
         key = (mesh_factor, width_factor, order)
         if key not in results:
-            case = (
-                base
-                if order == 1
-                else load_case(
-                    CASES_DIR / "punch_2d.toml",
-                    [f"heat.duration={duration}", "heat.output_interval=5", f"{order_key}={order}"],
-                )
-            )
+            options = {"element_order": order} if with_order else {}
             samples = []
             for _ in range(repeats):
-                result = compare(case, mesh_size=mesh_factor * diameter,
-                                 width=width_factor * diameter)  # fmt: skip
-                samples.append(result.timings["fem"])
+                result = comparison.compare(base, mesh_size=mesh_factor * diameter,
+                                            width=width_factor * diameter, **options)  # fmt: skip
+                timings = result.timings
+                samples.append(timings["fem"] if "fem" in timings
+                               else timings["fem_setup"] + timings["fem_march"])  # fmt: skip
             results[key] = (statistics.median(samples), result)
         return results[key]
 
@@ -435,47 +450,45 @@ def knob_fem(size: str, repeats: int) -> Study:
         elapsed, result = run(*key)
         _, reference = run(*reference_key)
         difference = np.abs(result.fem_theta[-1] - reference.fem_theta[-1])
+        parameters = result.metrics["parameters"]
         return {"group": group, "setting": setting, "mesh / d": key[0], "width / d": key[1],
-                "order": key[2], "elements": result.metrics["parameters"]["elements"],
-                "time": elapsed, "error": float(np.nanmax(difference)),
+                "order": key[2], "elements": parameters["elements"],
+                "nodes": parameters.get("nodes", ""), "time": elapsed,
+                "error": float(np.nanmax(difference)),
                 "DEM-FEM rel L2": result.metrics["final"]["relative_l2"],
                 "reference": key == reference_key}  # fmt: skip
 
-    rows = [row("mesh size", f"h {m:g}d", (m, 4.0, 1), (meshes[-1], 4.0, 1)) for m in meshes]
-    rows += [row("width", f"w {w:g}d", (2.0, w, 1), (2.0, widths[-1], 1)) for w in widths]
+    try:
+        rows = [row("mesh size", f"h {m:g}d", (m, 4.0, 1), (meshes[-1], 4.0, 1)) for m in meshes]
+        rows += [row("width", f"w {w:g}d", (2.0, w, 1), (2.0, widths[-1], 1)) for w in widths]
+        if with_order:
+            rows += [row("P2", f"P2 h {m:g}d", (m, 4.0, 2), (meshes[-1], 4.0, 1))
+                     for m in meshes[:-1]]  # fmt: skip
+    finally:
+        if original_dem is not None:
+            comparison._run_dem = original_dem
     notes = [
         f"punch_2d (packed state, {duration:g} s of heating); `coupling.compare.compare` with "
-        f"mesh_size and width in mean diameters d = {diameter * 1e3:g} mm. Time: the FEM part "
-        "(homogenisation, meshing, transient), the DEM run excluded.",
+        f"mesh_size and width in mean diameters d = {diameter * 1e3:g} mm, one DEM run shared "
+        "by all (and a first, untimed comparison as warm-up). Time: the FEM part "
+        "(homogenisation, meshing, assembly, transient).",
         f"Error: max over the particle centres of |θ_FEM − θ_FEM,finest| at the end; mesh "
-        f"rows against h = {meshes[-1]:g} d (width 4 d), width rows against w = "
-        f"{widths[-1]:g} d (mesh 2 d). `DEM-FEM rel L2` is the comparison's own verdict.",
+        f"and P2 rows against P1 at h = {meshes[-1]:g} d (width 4 d), width rows against "
+        f"w = {widths[-1]:g} d (mesh 2 d). `DEM-FEM rel L2` is the comparison's own verdict "
+        "(relative L2 of θ_FEM − θ_DEM at the end).",
     ]
-    try:
-        ordered = load_case(CASES_DIR / "punch_2d.toml", [f"{order_key}=2"])
-        wired = getattr(ordered.compare, "element_order", 1) == 2 and "element_order" in str(
-            run(2.0, 4.0, 1)[1].metrics["parameters"]
-        )
-    except Exception:  # noqa: BLE001 - the key may not exist yet
-        wired = False
-    if wired:
-        rows += [row("order", f"P{p}, h {m:g}d", (m, 4.0, p), (meshes[-1], 4.0, 1))
-                 for m in meshes[:2] for p in (1, 2)]  # fmt: skip
-    else:
-        notes.append(
-            "Element order: `compare.element_order` is not read by "
-            "coupling.compare yet (its metrics do not report it); no order rows."
-        )
+    if not with_order:
+        notes.append("Element order: coupling.compare.compare takes no element_order yet; no P2 rows.")
     return Study("fem", "FEM element size and order, coarse-graining width",
                  "max |θ − θ_finest| at the end [-]", rows, repeats, notes)  # fmt: skip
 
 
 # ---------------------------------------------------------------- frozen against coupled
 def knob_freeze(size: str, repeats: int) -> Study:
-    duration = {"tiny": 0.2, "quick": 1.0, "full": 5.0}[size]
+    duration = {"tiny": 0.2, "quick": 1.0, "full": 2.0}[size]
     simulation = punched()
     coupled_times = []
-    coupled_repeats = repeats if size == "full" else 1  # the coupled run is 10³ NSCD steps a second
+    coupled_repeats = 1  # the coupled run is 10³ NSCD steps a simulated second
     for _ in range(coupled_repeats):
         sim = copy_of(simulation)
         sim.heat.place_probes()
@@ -522,9 +535,13 @@ KNOBS = {
     "fem": knob_fem,
     "freeze": knob_freeze,
 }
-#: Repeats by size: the expensive knobs (whole punch runs) use fewer in quick mode.
-REPEATS = {"tiny": 1, "quick": 3, "full": 5}
-EXPENSIVE = {"nsgs", "detection", "fem"}
+#: Repeats by size and knob: a knob whose every setting is a whole punch run (mechanics
+#: deterministic, only the timing noisy) is repeated less.
+REPEATS = {
+    "tiny": dict.fromkeys(("thermal_chain", "thermal_punch", "nsgs", "detection", "fem", "freeze"), 1),
+    "quick": {"thermal_chain": 3, "thermal_punch": 3, "nsgs": 1, "detection": 1, "fem": 1, "freeze": 3},
+    "full": {"thermal_chain": 5, "thermal_punch": 5, "nsgs": 1, "detection": 3, "fem": 1, "freeze": 3},
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -537,9 +554,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sections = []
     for name in args.only or list(KNOBS):
-        repeats = args.repeats or (
-            1 if name in EXPENSIVE and args.size != "full" else REPEATS[args.size]
-        )
+        repeats = args.repeats or REPEATS[args.size][name]
         started = time.perf_counter()
         study = KNOBS[name](args.size, repeats)
         text = write_study(study, args.out)

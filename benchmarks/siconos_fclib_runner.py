@@ -53,6 +53,8 @@ def main() -> None:
             started = time.perf_counter()
             info = driver(problem, r, u, options)
             times.append(time.perf_counter() - started)
+            if times[-1] > 1.0:
+                break  # timed once, as the workbench's long solves (bench_fclib_profile.LONG)
         np.save(folder / f"{path.stem}.r.npy", r)
         print(
             json.dumps(

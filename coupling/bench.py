@@ -91,16 +91,20 @@ def run_bench(knobs: list[str], size: str, out: Path, record: bool = False) -> i
     index = [f"# demfem bench ({size})", "", "| part | wall time [s] | outputs |", "|---|---|---|"]
     started_all = time.perf_counter()
     for name, script, arguments in parts:
-        print(f"demfem bench: {name} ({script} {' '.join(arguments)})", flush=True)
+        print(f"demfem bench: {name} ({script} {' '.join(arguments)}); log {out / name}.log",
+              flush=True)  # fmt: skip
         started = time.perf_counter()
-        process = subprocess.run([sys.executable, str(BENCHMARKS / script), *arguments, *append],
-                                 capture_output=True, text=True)  # fmt: skip
+        log = out / f"{name}.log"  # written as the part runs: tail -f it to follow
+        with log.open("w") as handle:
+            process = subprocess.run(
+                [sys.executable, "-u", str(BENCHMARKS / script), *arguments, *append],
+                stdout=handle, stderr=subprocess.STDOUT,
+            )  # fmt: skip
         elapsed = time.perf_counter() - started
-        (out / f"{name}.log").write_text(process.stdout + process.stderr)
         if process.returncode != 0:
-            last = (process.stderr.strip().splitlines() or ["no message"])[-1]
+            last = (log.read_text().strip().splitlines() or ["no message"])[-1]
             raise RunError(f"bench part {name} failed (exit {process.returncode}): {last}; "
-                           f"log in {out / f'{name}.log'}")  # fmt: skip
+                           f"log in {log}")  # fmt: skip
         outputs = sorted(
             p.name for p in (out / name).glob("*") if p.suffix in (".md", ".png", ".csv")
         )
