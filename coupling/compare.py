@@ -70,7 +70,7 @@ from dem.progress import Progress
 from dem.rundir import RunDirectory
 from dem.simulation import Simulation
 
-__all__ = ["ComparisonResult", "compare", "penetration_length", "verdict", "write_metrics"]
+__all__ = ["ComparisonResult", "DemRun", "compare", "run_dem", "penetration_length", "verdict", "write_metrics"]
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W/(m²·K⁴)
 #: The DEM ledger columns kept per output (heat.csv has them all).
@@ -104,6 +104,7 @@ def compare(
     mesh_size: float | None = None,
     width: float | None = None,
     element_order: int | None = None,
+    dem: DemRun | None = None,
 ) -> ComparisonResult:
     """Run the DEM and the FEM of a case and compare them (module docstring).
 
@@ -118,6 +119,8 @@ def compare(
     mesh_size, width, element_order : override ``compare.mesh_size`` (FEM element size
         [m]; 0 → two mean diameters), ``compare.width`` (coarse-graining cell [m]; 0 → four
         mean diameters) and ``compare.element_order``
+    dem : a finished DEM run of this case (:func:`run_dem`), to compare it again with other
+        FEM settings without running it again (studies of the mesh and the width)
     """
     if case.punch is None:
         from coupling.lattice import compare_lattice
@@ -129,8 +132,9 @@ def compare(
     order = element_order if element_order is not None else settings.element_order
     info = run_dir.logger.info if run_dir is not None else (lambda *args: None)
 
-    timings: dict[str, float] = {}
-    simulation, frozen = _run_dem(case, run_dir, timings)
+    dem = dem if dem is not None else run_dem(case, run_dir)
+    simulation, frozen = dem.simulation, dem.frozen
+    timings: dict[str, float] = dict(dem.timings)
     state = frozen["scene"]
     diameter = 2.0 * float(state.bodies.radius.mean())
     mesh_size = mesh_size or 2.0 * diameter
@@ -176,8 +180,20 @@ def compare(
 
 
 # ------------------------------------------------------------------ the two models
-def _run_dem(case: Case, run_dir: RunDirectory | None, timings: dict) -> tuple[Simulation, dict]:
+@dataclass
+class DemRun:
+    """A finished DEM run: the simulation (its heat outputs, its heat model), the state at
+    the freeze (``frozen``: ``scene``, ``temperature`` [K], ``conductance`` [W/K]) and the
+    wall times of its phases [s]."""
+
+    simulation: Simulation
+    frozen: dict
+    timings: dict
+
+
+def run_dem(case: Case, run_dir: RunDirectory | None = None) -> DemRun:
     """The DEM run, keeping the state at the freeze (the continuum model's source)."""
+    timings: dict[str, float] = {}
     started = time.perf_counter()
     scene = build_scene(case)
     simulation = Simulation(case, scene, run_dir)
@@ -205,7 +221,7 @@ def _run_dem(case: Case, run_dir: RunDirectory | None, timings: dict) -> tuple[S
             "the DEM run never froze its mechanics (heat.freeze = false, or the bed not at "
             "rest within run.duration): the comparison window starts at the freeze"
         )
-    return simulation, frozen
+    return DemRun(simulation, frozen, timings)
 
 
 def _continuum_model(case, state, conductance, air_conductance, mesh_size, width, order):
