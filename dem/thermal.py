@@ -18,7 +18,15 @@ Integrators, for a step Δt with A fixed over the step:
 * ``backward_euler``: (C/Δt + A) T¹ = C/Δt T⁰ + b(t¹), unconditionally stable and
   positive (a discrete maximum principle at any step);
 * ``crank_nicolson``: (C/Δt + A/2) T¹ = (C/Δt − A/2) T⁰ + (b⁰ + b¹)/2, second order,
-  started with ``startup_steps`` backward-Euler steps to damp the first transient.
+  started with ``startup_steps`` backward-Euler steps to damp the first transient. Stable
+  at any step but monotone only up to Δt = 2 min_i C_i/A_ii (twice the explicit limit:
+  beyond it the diagonal of C/Δt − A/2 turns negative and a mode decays by a negative
+  factor, down to −1 as Δt → ∞): larger steps overshoot the bounds of the maximum
+  principle and oscillate about the solution; the stepper warns once (``on_warning``).
+
+The explicit scheme refuses (InputError on ``heat.integrator``) a step that would need
+more than ``MAX_EXPLICIT_SUBSTEPS`` sub-steps: it would run for hours where backward
+Euler takes one solve.
 
 The sparse system is factorised (scipy's SuperLU) once per matrix: once for a frozen
 network, again whenever the conductances change.
@@ -34,6 +42,7 @@ shows in it.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -55,6 +64,8 @@ __all__ = [
 ]
 
 INTEGRATORS = ("explicit", "backward_euler", "crank_nicolson")
+#: Largest number of explicit sub-steps in one step before the scheme refuses the step.
+MAX_EXPLICIT_SUBSTEPS = 100_000
 
 
 @dataclass(frozen=True)
@@ -272,6 +283,8 @@ class ThermalStepper:
     air_temperature : T_a [K]
     on_substep : called with (number of sub-steps, limit [s]) when the explicit scheme
         sub-steps, so the caller can log it
+    on_warning : called with a message when a step is beyond Crank–Nicolson's monotonicity
+        limit (once per stepper); None: a Python ``RuntimeWarning``
     """
 
     def __init__(
@@ -282,6 +295,7 @@ class ThermalStepper:
         punch_schedule: TemperatureSchedule | None,
         air_temperature: float,
         on_substep: Callable[[int, float], None] | None = None,
+        on_warning: Callable[[str], None] | None = None,
     ) -> None:
         self.scene = scene
         self.parameters = parameters
@@ -289,6 +303,9 @@ class ThermalStepper:
         self.punch_schedule = punch_schedule
         self.air_temperature = air_temperature
         self.on_substep = on_substep
+        self.on_warning = on_warning
+        #: Largest Δt / (2 min C_i/A_ii) of the Crank–Nicolson steps so far (> 1: not monotone).
+        self.crank_nicolson_ratio = 0.0
         self.initial = scene.bodies.temperature.copy()
         self.time = 0.0
         self.steps = 0
@@ -358,6 +375,13 @@ class ThermalStepper:
                 if np.isfinite(limit)
                 else 1
             )
+            if substeps > MAX_EXPLICIT_SUBSTEPS:
+                raise InputError(
+                    "heat.integrator",
+                    "explicit",
+                    f"a step of {dt:.3g} s would need {substeps} sub-steps (positivity limit "
+                    f"{limit:.3g} s, more than {MAX_EXPLICIT_SUBSTEPS}): use backward_euler",
+                )
             if substeps > 1 and substeps > self.max_substeps and self.on_substep is not None:
                 self.on_substep(substeps, limit)
             self.max_substeps = max(self.max_substeps, substeps)
@@ -378,6 +402,7 @@ class ThermalStepper:
             self._account(network, new, reservoir, dt)
             temperature[:] = new
         else:
+            self._check_monotone(network, dt)
             reservoir0 = network.reservoir_temperature(*self.reservoir_temperatures(t0))
             reservoir1 = network.reservoir_temperature(*self.reservoir_temperatures(t1))
             b = 0.5 * (
@@ -396,6 +421,24 @@ class ThermalStepper:
         change = network.capacity * (temperature - self.initial)
         self.ledger.stored = float(change.sum())
         self.ledger.moved = float(np.abs(change).sum())
+
+    def _check_monotone(self, network: HeatNetwork, dt: float) -> None:
+        """Warn once when a Crank–Nicolson step exceeds 2 min C_i/A_ii, its positivity limit."""
+        ratio = dt / (2.0 * network.explicit_limit())
+        first = ratio > 1.0 and self.crank_nicolson_ratio <= 1.0
+        self.crank_nicolson_ratio = max(self.crank_nicolson_ratio, ratio)
+        if not first:
+            return
+        message = (
+            f"heat.integrator = crank_nicolson at a step of {dt:.3g} s, {ratio:.3g} times its "
+            f"monotonicity limit 2 min C/A_ii = {2.0 * network.explicit_limit():.3g} s: "
+            "temperatures may overshoot the bounds of the maximum principle and oscillate "
+            "(backward_euler keeps them at any step)"
+        )
+        if self.on_warning is not None:
+            self.on_warning(message)
+        else:
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
 
     def _account(
         self, network: HeatNetwork, temperature: np.ndarray, reservoir: np.ndarray, dt: float
