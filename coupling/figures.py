@@ -387,7 +387,11 @@ def energy_ledger_figure(
     """
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.6), dpi=140, layout="constrained",
-                             sharey=True)  # fmt: skip
+                             sharex=True, sharey=True)  # fmt: skip
+    # One colour per term in both panels; the walls in shades of green.
+    colours = {"stored": "C0", "punch": "C1", "air": "C3", "radiation": "C4", "source": "C5",
+               "residual": "gray", "left": "#2ca02c", "right": "#74c476", "bottom": "#006d2c",
+               "top": "#a1d99b"}  # fmt: skip
     styles = {"stored": "-", "residual": ":"}
     for ax, title, times, ledger in (
         (axes[0], "DEM", dem_times, dem),
@@ -396,9 +400,11 @@ def energy_ledger_figure(
         for name, values in ledger.items():
             values = np.atleast_1d(np.asarray(values, dtype=float))
             if times is not None and len(values) == len(times) and len(values) > 1:
-                ax.plot(times, values, styles.get(name, "-"), marker="o", markersize=3, label=name)
+                ax.plot(times, values, styles.get(name, "-"), marker="o", markersize=3,
+                        color=colours.get(name), label=name)  # fmt: skip
             else:
-                ax.plot([dem_times[-1]], values[-1:], "D", label=f"{name} (final)")
+                ax.plot([dem_times[-1]], values[-1:], "D", color=colours.get(name),
+                        label=f"{name} (final)")  # fmt: skip
         ax.axhline(0.0, color="gray", linewidth=0.8)
         ax.set_title(f"{title} energy ledger")
         ax.set_xlabel("heating time t [s]")

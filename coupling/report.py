@@ -34,6 +34,9 @@ from dem.errors import InputError
 __all__ = ["RunData", "load_run", "register", "write_report"]
 
 _CELSIUS = 273.15
+#: Below this penetration (in mean diameters) the summary says that no continuum can match
+#: the particles one by one: a coarse-graining cell is four diameters wide by default.
+_FEW_DIAMETERS = 5.0
 
 
 @dataclass
@@ -461,8 +464,12 @@ def _summary(run: RunData, result: dict) -> str:
             f"Heat penetrates {_number(penetration.get('dem_diameters'), 2)} mean diameters "
             f"below the punch in the DEM and {_number(penetration.get('fem_diameters'), 2)} in "
             f"the FEM (√(K/h_a) estimate {_number(penetration.get('continuum_estimate_diameters'), 2)})"
-            " — where heat has reached only a few diameters no continuum can match the "
-            "particles one by one."
+            + (
+                " — where heat has reached only a few diameters no continuum can match the "
+                "particles one by one."
+                if (penetration.get("dem_diameters") or float("inf")) < _FEW_DIAMETERS
+                else "."
+            )
         )
     ratio = metrics.get("radiation_over_convection")
     if ratio is not None:
