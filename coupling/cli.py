@@ -249,7 +249,8 @@ def _compare(args: argparse.Namespace) -> int:
     print(summary_table(result.metrics))
     if report is not None:
         print(f"report: {report}")
-    code = EXIT_REGRESSION if args.strict and not result.metrics["verdict"]["passed"] else 0
+    passed = result.metrics.get("verdict", {}).get("passed", True)
+    code = EXIT_REGRESSION if args.strict and not passed else 0
     if args.baseline is not None:
         from coupling.regression import check_baseline
 
@@ -263,31 +264,46 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def summary_table(metrics: dict) -> str:
-    """The end-of-comparison summary: the verdict's checks, the scales, the timings."""
+    """The end-of-comparison summary: the verdict's checks, the scales, the timings (the
+    lines whose metrics the comparison has: a lattice case has no punch)."""
     lines = ["", "DEM against FEM, at the end of the heating window", ""]
-    lines.append(f"  {'check':<30} {'value':>10} {'tolerance':>10}  verdict")
-    for check in metrics["verdict"]["checks"]:
-        value = "n/a" if check["value"] is None else f"{check['value']:.3g}"
-        lines.append(
-            f"  {check['name']:<30} {value:>10} {check['tolerance']:>10.3g}  "
-            f"{'pass' if check['passed'] else 'FAIL'}"
-        )
+    verdict = metrics.get("verdict")
+    if verdict:
+        lines.append(f"  {'check':<30} {'value':>10} {'tolerance':>10}  verdict")
+        for check in verdict["checks"]:
+            value = "n/a" if check["value"] is None else f"{check['value']:.3g}"
+            lines.append(
+                f"  {check['name']:<30} {value:>10} {check['tolerance']:>10.3g}  "
+                f"{'pass' if check['passed'] else 'FAIL'}"
+            )
+        lines.append("")
     final = metrics["final"]
-    penetration = metrics["penetration"]
-    lines += [
-        "",
+    lines.append(
         f"  at the particle centres: relative L2 {_number(final['relative_l2'])}, "
-        f"L∞ {_number(final['relative_linf'])}, mean |Δθ| {final['mean_absolute']:.3g}",
-        f"  punch heat over the window: DEM {metrics['punch_heat']['dem']:.4g} J, "
-        f"FEM {metrics['punch_heat']['fem']:.4g} J",
-        f"  heat penetration (θ = 0.1 on the axis): DEM {_depth(penetration['dem_diameters'])}, "
-        f"FEM {_depth(penetration['fem_diameters'])}",
-        f"  radiation / convection at the punch temperature: "
-        f"{_number(metrics['radiation_over_convection'])}",
-        "  wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in metrics["timings"].items()),
-        "",
-        f"verdict: {'PASS' if metrics['verdict']['passed'] else 'FAIL'}",
-    ]
+        f"L∞ {_number(final['relative_linf'])}, mean |Δθ| {final['mean_absolute']:.3g}"
+    )
+    if "punch_heat" in metrics:
+        heat = metrics["punch_heat"]
+        lines.append(
+            f"  punch heat over the window: DEM {heat['dem']:.4g} J, FEM {heat['fem']:.4g} J"
+        )
+    if "penetration" in metrics:
+        penetration = metrics["penetration"]
+        lines.append(
+            f"  heat penetration (θ = 0.1 on the axis): DEM {_depth(penetration['dem_diameters'])}, "
+            f"FEM {_depth(penetration['fem_diameters'])}"
+        )
+    if "radiation_over_convection" in metrics:
+        lines.append(
+            "  radiation / convection at the punch temperature: "
+            f"{_number(metrics['radiation_over_convection'])}"
+        )
+    if metrics.get("timings"):
+        lines.append(
+            "  wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in metrics["timings"].items())
+        )
+    if verdict:
+        lines += ["", f"verdict: {'PASS' if verdict['passed'] else 'FAIL'}"]
     return "\n".join(lines)
 
 
