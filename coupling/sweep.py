@@ -90,6 +90,7 @@ __all__ = [
     "load_study",
     "parse_study",
     "point_id",
+    "quiet",
     "read_table",
     "register",
     "run_point",
@@ -415,18 +416,12 @@ def _compute(study: Study, point: Point, out: Path) -> dict:
         return function(arguments, case, out)
     from dem.rundir import RunDirectory
 
-    run_dir = RunDirectory(out, case, force=True)
+    run_dir = quiet(RunDirectory(out, case, force=True))
     try:
         if study.kind == "compare":
             from coupling.compare import compare
 
-            result = compare(
-                case,
-                run_dir,
-                mesh_size=case.compare.mesh_size or None,
-                width=case.compare.width or None,
-            )
-            return result.metrics
+            return compare(case, run_dir).metrics  # its [compare] settings from the case
         from dem.build import build_scene
         from dem.simulation import Simulation
 
@@ -435,6 +430,17 @@ def _compute(study: Study, point: Point, out: Path) -> dict:
         return run_results(case, simulation)
     finally:
         run_dir.close()
+
+
+def quiet(run_dir):
+    """The run directory with its log to ``run.log`` only: the sweep's terminal shows the
+    sweep's progress, not every point's."""
+    import logging
+
+    for handler in list(run_dir.logger.handlers):
+        if type(handler) is logging.StreamHandler:  # not its FileHandler subclass
+            run_dir.logger.removeHandler(handler)
+    return run_dir
 
 
 def run_results(case, simulation) -> dict:
