@@ -43,6 +43,7 @@ from dem.errors import InputError
 
 __all__ = ["Case", "apply_override", "load_case", "parse_case", "write_case"]
 
+
 def _lattice(tables: dict):
     from dem.packing import lattice_geometry
 
@@ -329,7 +330,9 @@ def _check_type(path: str, value: object, f, dim: int | None) -> object:
         ):
             raise InputError(path, value, "must be a list of points [x, y] (or [x, y, z])")
         if dim is not None and any(len(p) != dim for p in value):
-            raise InputError(path, value, f"every point must have {dim} components (case.dim = {dim})")
+            raise InputError(
+                path, value, f"every point must have {dim} components (case.dim = {dim})"
+            )
         if not all(math.isfinite(v) for p in value for v in p):
             raise InputError(path, value, "every component must be finite (no NaN or inf)")
         return [[float(v) for v in p] for p in value]
@@ -482,7 +485,10 @@ def _typed(resolved: dict, source: Path | None) -> Case:
         run=build(RunSpec, resolved["run"]),
         output=build(OutputSpec, resolved["output"]),
         compare=build(CompareSpec, resolved["compare"]),
-        lattice=build(LatticeSpec, resolved.get("lattice") or _fill("lattice", {}, LatticeSpec, None, resolved)),
+        lattice=build(
+            LatticeSpec,
+            resolved.get("lattice") or _fill("lattice", {}, LatticeSpec, None, resolved),
+        ),
         resolved=resolved,
         source=source,
     )

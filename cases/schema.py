@@ -116,7 +116,7 @@ class CaseSpec:
     description: str = key("", doc="free text")
     seed: int = key(0, doc="seed of every random draw of the case (packing, …)", check=nonnegative)
     smoke: list = key(
-        [], doc="overrides (\"section.key=value\") that make the case's small smoke size (`--smoke`)"
+        [], doc='overrides ("section.key=value") that make the case\'s small smoke size (`--smoke`)'
     )
 
 
@@ -166,7 +166,7 @@ class BoxSpec:
         [], doc="names of the walls that conduct no heat (left, right, bottom, top; front, back in 3D)"
     )  # fmt: skip
     hot_walls: list = key(
-        [], doc="names of the walls held at `hot_temperature` instead of `temperature` (a hot and a cold wall)"
+        [], doc="names of the walls held at `hot_temperature` instead of `temperature` (hot and cold walls)"
     )  # fmt: skip
     hot_temperature: float = key(
         100.0, unit="K", celsius=True, check=above_absolute_zero,

@@ -16,7 +16,8 @@ particle centres at every DEM heat output, with the metrics of
 :func:`coupling.compare._metrics` (relative L2, relative L∞, mean absolute).
 
 **K and C from the DEM state.** The homogenisation cells are two column pitches wide
-(2d for the square and simple cubic lattices, 2a = √3·d for the triangular one): every
+(2d for the square and simple cubic lattices, 2a = √3·d for the triangular one, see
+:func:`lattice_width`): every
 cell then holds exactly two columns of sites and two gaps of contacts along x, so the sums
 over a band of cells are exact lattice sums, with no incommensurability error of O(d/L).
 Over the interior band (the cells holding no wall half-cell, all cells across the section)
@@ -43,24 +44,35 @@ from coupling.compare import ComparisonResult, _metrics
 from coupling.homogenise import boundary_conductance, homogenise
 from dem.build import build_scene
 from dem.errors import InputError
-from dem.packing import lattice_geometry
+from dem.packing import LatticeGeometry, lattice_geometry
 from dem.rundir import RunDirectory
 from dem.simulation import Simulation
 
-__all__ = ["compare_lattice", "lattice_continuum"]
+__all__ = ["compare_lattice", "lattice_continuum", "lattice_width"]
 
 #: FEM elements along the slab when the case leaves ``compare.mesh_size`` at 0.
 ELEMENTS_ALONG = 128
 
 
-def lattice_continuum(scene, conductance: np.ndarray, pitch: float) -> dict:
+def lattice_width(geometry: LatticeGeometry) -> float:
+    """Side of the homogenisation cells commensurate with the lattice [m]: two column
+    pitches, shrunk by 1/(32·max(sites)) so that no cell face falls on a contact midpoint
+    (the square and cubic lattices have them at multiples of d, where the faces would be:
+    round-off would assign them to either cell). The faces move back by at most pitch/32
+    over the sample, less than the distance to the nearest site (d/2 square and cubic,
+    0.42·a triangular): cell i holds the sites of columns 2i, 2i + 1 and the contacts whose
+    midpoint lies from column 2i − 1's to column 2i + 1's."""
+    return 2.0 * geometry.pitch * (1.0 - 1.0 / (32.0 * max(geometry.sites)))
+
+
+def lattice_continuum(scene, conductance: np.ndarray, geometry: LatticeGeometry) -> dict:
     """K_xx, C and D = K_xx/C of a lattice state from its homogenised fields (module docstring).
 
     Parameters
     ----------
     scene : the lattice's scene (candidate table of touching pairs and walls)
     conductance : (n_candidates,) conductance of each row [W/K]
-    pitch : distance between neighbouring columns of sites along x [m]
+    geometry : the lattice (:func:`dem.packing.lattice_geometry`)
 
     Returns
     -------
@@ -68,9 +80,9 @@ def lattice_continuum(scene, conductance: np.ndarray, pitch: float) -> dict:
     [J/(K·m²) in 2D, J/(K·m³) in 3D], ``diffusivity`` D [m²/s], ``width`` (cells) [m],
     ``band_cells`` (interior cells along x) and ``fields`` (the ContinuumFields).
     """
-    width = 2.0 * pitch
+    width = lattice_width(geometry)
     fields = homogenise(scene, conductance, np.zeros(scene.bodies.count), width)
-    columns = int(round((np.ptp(scene.bodies.position[:, 0])) / pitch)) + 1
+    columns = geometry.sites[0]
     # Cell i holds columns 2i, 2i+1 and the gaps (2i−1, 2i), (2i, 2i+1): interior when
     # 1 ≤ i and 2i + 1 ≤ columns − 1.
     band = np.arange(1, (columns - 2) // 2 + 1)
@@ -80,7 +92,8 @@ def lattice_continuum(scene, conductance: np.ndarray, pitch: float) -> dict:
     link_sum = float(fields.conductivity[band][..., 0, 0].sum()) * volume  # Σ H l_x² [W·m²/K]
     heat_capacity = float(fields.capacity[band].sum()) * volume  # Σ m c_p [J/K]
     section = float(np.prod(scene.box[1:]))
-    capacity = heat_capacity / (band.size * width * section)
+    # The band holds 2 columns a cell: its length along x is 2 pitches a cell.
+    capacity = heat_capacity / (band.size * 2.0 * geometry.pitch * section)
     diffusivity = link_sum / heat_capacity
     return {
         "conductivity": diffusivity * capacity,
@@ -137,7 +150,7 @@ def compare_lattice(case: Case, run_dir: RunDirectory | None = None) -> Comparis
     started = time.perf_counter()
     lattice = case.lattice
     geometry = lattice_geometry(lattice.kind, lattice.columns, lattice.rows, scene.box)
-    continuum = lattice_continuum(scene, frozen["conductance"], geometry.pitch)
+    continuum = lattice_continuum(scene, frozen["conductance"], geometry)
     boundaries = {}
     for name in ("left", "right"):
         robin = boundary_conductance(scene, frozen["conductance"], name, continuum["conductivity"])

@@ -92,9 +92,7 @@ class HeatModel:
         self.adiabatic = np.array([name in case.box.adiabatic for name in names], dtype=bool)
         bed = case.particles.temperature
         # Each wall at its own temperature (box.hot_walls), from the start of heating.
-        wall_schedules = [
-            TemperatureSchedule(float(t), float(t)) for t in scene.walls.temperature
-        ]
+        wall_schedules = [TemperatureSchedule(float(t), float(t)) for t in scene.walls.temperature]
         punch_schedule = None
         if scene.punch is not None:
             punch_schedule = TemperatureSchedule(

@@ -196,7 +196,9 @@ def lattice_geometry(kind: str, columns: int, rows: int, box: np.ndarray) -> Lat
     box = np.asarray(box, dtype=np.float64)
     dim = box.shape[0]
     if (kind == "cubic") != (dim == 3):
-        raise InputError("lattice.kind", kind, f"does not fit case.dim = {dim} (square, triangular: 2; cubic: 3)")
+        raise InputError(
+            "lattice.kind", kind, f"does not fit case.dim = {dim} (square, triangular: 2; cubic: 3)"
+        )
     if kind == "triangular":
         pitch = np.sqrt(3.0) / 2.0
         spacing = box[0] / (1.0 + (columns - 1) * pitch)
@@ -213,7 +215,8 @@ def lattice_geometry(kind: str, columns: int, rows: int, box: np.ndarray) -> Lat
         if any(rows > f for f in fit):
             raise InputError(
                 "lattice.rows", rows,
-                f"more rows than fit: at most {min(fit)} of spacing {spacing:.4g} m in box.size = {box.tolist()}",
+                f"more rows than fit: at most {min(fit)} of spacing {spacing:.4g} m"
+                f" in box.size = {box.tolist()}",
             )  # fmt: skip
         fit = [rows] * len(fit)
     if min(fit) < 1:

@@ -1,97 +1,154 @@
-"""DEM against FEM on a square lattice between a hot and a cold wall (DESIGN.md, the
+"""DEM against FEM on the Bravais lattices of the case files lattice_2d (square,
+triangular) and lattice_3d (simple cubic), between a hot and a cold wall (DESIGN.md, the
 verification ladder): the lattice is a finite-difference scheme of the continuum, so the
-DEM–FEM difference falls as O(d²) when the lattice is refined at fixed K and C."""
+DEM–FEM difference falls as O(d²) when the lattice is refined at fixed K and C
+(``--set lattice.columns=N``); and the homogenised K of each lattice against its
+hand-computed value, with the DEM's virtual-conductivity experiment beside it."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
-import skfem
-from mechanics_scenes import scene_of
 
-from coupling.homogenise import boundary_conductance, homogenise
-from dem.detection import Detector
-from dem.thermal import HeatNetwork, TemperatureSchedule, ThermalParameters, ThermalStepper
-from fem_reference import HeatProblem, ImposedTemperature, Probes, TransientSolver
-
-LENGTH, ROWS = 0.04, 2  # m across the heat flow; the lattice's rows (adiabatic top and bottom)
-K, C = 1e-3, 2e4  # sheet conductance [W/K] and capacity [J/(K·m²)], held fixed (DESIGN.md)
-TAU = 0.02  # the dimensionless time t K / (C L²) at which the fields are compared
-STEPS = 400  # Crank–Nicolson steps to TAU in both models: the time error is far below O(d²)
+from cases import CASES_DIR, load_case
+from coupling.homogenise import homogenise, virtual_conductivity
+from coupling.lattice import compare_lattice, lattice_continuum, lattice_width
+from dem.build import build_scene
+from dem.contacts import SPHERE_SPHERE
+from dem.heating import HeatModel
+from dem.packing import lattice_geometry
 
 
-def lattice(columns: int):
-    """Square lattice of ``columns`` × ROWS touching spheres filling the box; H = K (2D),
-    m c_p = C d², walls conducting 2H (the half cell to the wall: a perfect wall)."""
-    d = LENGTH / columns
-    radius = d / 2
-    points = [[radius + d * i, radius + d * j] for j in range(ROWS) for i in range(columns)]
-    scene = scene_of(points, radius, [LENGTH, ROWS * d], gravity=np.zeros(2))
-    scene.bodies.heat_capacity[:] = C * d**2
-    scene.candidates = Detector(2, scene.box, 1e-3 * d, 1e-3 * d).update(
-        scene.bodies, scene.walls, None
+def lattice_scene(name: str, kind: str, columns: int):
+    case = load_case(
+        CASES_DIR / f"{name}.toml", [f"lattice.kind={kind}", f"lattice.columns={columns}"]
     )
-    table = scene.candidates
-    touching = table.gap <= 1e-9 * d
-    conductance = np.where(table.kind == 0, K, 2 * K) * touching
-    return scene, conductance, d
+    scene = build_scene(case)
+    network = HeatModel(case, scene).build_network(np.zeros(scene.candidates.count))
+    geometry = lattice_geometry(kind, columns, case.lattice.rows, scene.box)
+    return case, scene, network.conductance, geometry
 
 
-def dem_theta(columns: int) -> tuple[np.ndarray, np.ndarray]:
-    scene, conductance, _ = lattice(columns)
-    adiabatic = np.array([name in ("bottom", "top") for name in scene.walls.names])
-    network = HeatNetwork(
-        scene, conductance, np.zeros(scene.bodies.count), adiabatic_walls=adiabatic
+def test_square_lattice_homogenises_to_h_identity_and_the_dem_experiment_agrees():
+    case, scene, conductance, geometry = lattice_scene("lattice_2d", "square", 16)
+    h = conductance[scene.candidates.kind == SPHERE_SPHERE].max()
+    assert h == pytest.approx(case.lattice.conductivity, rel=1e-15)  # the case's K sets H = K
+    width = lattice_width(geometry)  # 2d, shrunk so that no midpoint lies on a face
+    fields = homogenise(scene, conductance, np.zeros(scene.bodies.count), width)
+    interior = tuple(slice(1, (n - 2) // 2 + 1) for n in geometry.sites)
+    # A cell holds 4 sites and 4 + 4 whole contacts of H d² along each axis, over an area
+    # (2d)² (the cell itself is a little smaller): K = H·I exactly, as a sheet conductance.
+    k = fields.conductivity[interior] * (width / (2 * geometry.spacing)) ** 2
+    np.testing.assert_allclose(k, np.broadcast_to(h * np.eye(2), k.shape), atol=1e-12 * h)
+    c = fields.capacity[interior] * (width / (2 * geometry.spacing)) ** 2
+    np.testing.assert_allclose(c, case.lattice.capacity, rtol=1e-12)
+    # K_DEM / K_affine = 1: the steady profile of a square lattice is exactly linear.
+    assert virtual_conductivity(scene, conductance) / h == pytest.approx(1.0, rel=1e-9)
+
+
+def test_simple_cubic_lattice_homogenises_to_h_over_d_identity():
+    case, scene, conductance, geometry = lattice_scene("lattice_3d", "cubic", 12)
+    d = geometry.spacing
+    h = conductance[scene.candidates.kind == SPHERE_SPHERE].max()
+    width = lattice_width(geometry)
+    fields = homogenise(scene, conductance, np.zeros(scene.bodies.count), width)
+    interior = tuple(slice(1, (n - 2) // 2 + 1) for n in geometry.sites)
+    # 8 sites a cell, 4 + 4 contacts of H d² per axis over (2d)³: K = H/d·I exactly.
+    k = fields.conductivity[interior] * (width / (2 * d)) ** 3
+    assert k.size > 0
+    np.testing.assert_allclose(k, np.broadcast_to(h / d * np.eye(3), k.shape), atol=1e-12 * h / d)
+    assert h / d == pytest.approx(case.lattice.conductivity, rel=1e-12)
+    assert virtual_conductivity(scene, conductance) / (h / d) == pytest.approx(1.0, rel=1e-9)
+
+
+def test_triangular_lattice_homogenises_to_root_three_h_and_the_dem_experiment_agrees():
+    case, scene, conductance, geometry = lattice_scene("lattice_2d", "triangular", 24)
+    h = conductance[scene.candidates.kind == SPHERE_SPHERE].max()
+    d, a = geometry.spacing, geometry.pitch
+    m = geometry.sites[1]
+    width = lattice_width(geometry)
+    fields = homogenise(scene, conductance, np.zeros(scene.bodies.count), width)
+    # Cells two columns wide hold whole columns; over the full height of the band of
+    # interior cells the sums are counted by hand: per two columns, 2(m−1) contacts along
+    # y (l = d) and 2(2m−1) diagonal ones (l = (a, ±d/2)), over an area 2a·(m + ½)d.
+    # Hence K_xx = √3H(2m−1)/(2m+1), K_yy = √3H(m − 5/6)/(m + ½), K_xy = 0 (the diagonals'
+    # signs alternate column to column): √3·H·I as m grows, the top and bottom sites
+    # lacking some neighbours.
+    band = slice(1, (geometry.sites[0] - 2) // 2 + 1)
+    cells = fields.conductivity[band].shape[0]
+    total = fields.conductivity[band].sum(axis=(0, 1)) * width**2
+    k = total / (cells * 2 * a * (m + 0.5) * d)
+    root3 = math.sqrt(3.0)
+    assert k[0, 0] == pytest.approx(root3 * h * (2 * m - 1) / (2 * m + 1), rel=1e-12)
+    assert k[1, 1] == pytest.approx(root3 * h * (m - 5 / 6) / (m + 0.5), rel=1e-12)
+    assert abs(k[0, 1]) <= 1e-12 * h
+    assert k[0, 0] == pytest.approx(root3 * h, rel=1.0 / m)  # the edge deficit, 1/(m + ½)
+    # The D = K/C the comparison uses is the infinite lattice's √3H / (C_site/((√3/2)d²)),
+    # exactly: the edge sites carry half capacity (dem.packing.capacity_weights).
+    continuum = lattice_continuum(scene, conductance, geometry)
+    assert continuum["diffusivity"] == pytest.approx(
+        case.lattice.conductivity / case.lattice.capacity, rel=1e-12
     )
-    schedules = [
-        TemperatureSchedule(0.0, 1.0 if name == "left" else 0.0) for name in scene.walls.names
-    ]
-    scene.bodies.temperature[:] = 0.0
-    stepper = ThermalStepper(
-        scene, ThermalParameters("crank_nicolson", startup_steps=0), schedules, None, 0.0
-    )
-    end = TAU * C * LENGTH**2 / K
-    for _ in range(STEPS):
-        stepper.step(network, end / STEPS)
-    return scene.bodies.position.copy(), scene.bodies.temperature.copy()
+    # K_DEM/K_affine = 1 against the sample's own affine K_xx: the steady profile is linear
+    # away from the hot and cold corners, whose sites lack a neighbour (measured: 1 − 4e-4).
+    assert virtual_conductivity(scene, conductance) / k[0, 0] == pytest.approx(1.0, rel=2e-3)
 
 
-def fem_theta(points: np.ndarray, height: float) -> np.ndarray:
-    mesh = skfem.MeshTri.init_tensor(np.linspace(0, LENGTH, 129), np.linspace(0, height, 5))
-    mesh = mesh.with_boundaries(
-        {"left": lambda x: np.isclose(x[0], 0.0), "right": lambda x: np.isclose(x[0], LENGTH)}
-    )
-    problem = HeatProblem(
-        mesh, K, capacity=C, order=2,
-        boundary_conditions={"left": ImposedTemperature(1.0), "right": ImposedTemperature(0.0)},
-    )  # fmt: skip
-    end = TAU * C * LENGTH**2 / K
-    solver = TransientSolver(problem, end / STEPS, theta=0.5, initial=0.0, startup_steps=0)
-    solver.run(STEPS)
-    return Probes(problem, points)(solver.temperature)
+def lattice_errors(name: str, kind: str, levels: list[int]) -> dict[str, np.ndarray]:
+    """DEM–FEM differences of θ at the end (t·K/(C L²) = 0.02) at each refinement level."""
+    rows = []
+    for columns in levels:
+        case = load_case(
+            CASES_DIR / f"{name}.toml", [f"lattice.kind={kind}", f"lattice.columns={columns}"]
+        )
+        result = compare_lattice(case)
+        assert result.metrics["lattice"]["dimensionless_time"] == pytest.approx(0.02, rel=1e-9)
+        error = np.abs(result.fem_theta[-1] - result.dem_theta[-1])
+        position = build_scene(case).bodies.position
+        # Beyond L/4 of the hot wall's bottom corner (where a triangular lattice's corner
+        # site lacks a neighbour, an O(d) local error, see docs/validation.md).
+        far = np.hypot(position[:, 0], position[:, 1]) > 0.25 * case.box.size[0]
+        rows.append((result.metrics["final"]["relative_l2"], error.max(), error[far].max()))
+    values = np.array(rows)
+    return {"relative_l2": values[:, 0], "max": values[:, 1], "max_far": values[:, 2]}
 
 
-def test_homogenised_lattice_is_the_continuum_it_is_compared_with():
-    # The parameters the FEM uses below are the DEM lattice's own: K = H·I, C = m c_p / d²,
-    # and a perfectly conducting wall (1/h_w = d/(2H) − (d/2)/H = 0).
-    # Cells of 2d hold 4 centres each; contact midpoints sit on cell faces here, so K is
-    # checked over the interior cells together (test_homogenise checks it cell by cell).
-    scene, conductance, d = lattice(8)
-    fields = homogenise(scene, conductance, np.zeros(scene.bodies.count), width=2 * d)
-    assert np.mean(fields.conductivity[1:-1, :, 0, 0]) == pytest.approx(K, rel=1e-12)
-    np.testing.assert_allclose(fields.capacity, C, rtol=1e-12)
-    assert boundary_conductance(scene, conductance, "left", K).perfect
+def fitted_order(levels: list[int], errors: np.ndarray) -> float:
+    return float(-np.polyfit(np.log(levels), np.log(errors), 1)[0])
 
 
-def test_lattice_dem_fem_difference_falls_at_second_order():
-    columns = [5, 10, 20]
-    errors = []
-    for n in columns:
-        position, theta = dem_theta(n)
-        height = ROWS * LENGTH / n
-        errors.append(np.max(np.abs(theta - fem_theta(position, height))))
-    order = -np.polyfit(np.log(columns), np.log(errors), 1)[0]
-    # The issue's bound: a fitted order of at least 1.7 (2 for the FD analogy; the P2 FEM
-    # on h = L/128 and the CN steps leave errors far below the smallest lattice error).
-    assert order >= 1.7, (errors, order)
-    assert errors[-1] < 1e-2
+LATTICES = [
+    # (case, kind, default levels, slow levels)
+    ("lattice_2d", "square", [5, 10, 20], [10, 20, 40, 80]),
+    ("lattice_2d", "triangular", [10, 20, 40], [10, 20, 40, 80]),
+    ("lattice_3d", "cubic", [4, 8, 16], [8, 16, 32]),
+]
+
+
+def _check_orders(name, kind, levels):
+    errors = lattice_errors(name, kind, levels)
+    # The issue's bound: a fitted order of at least 1.7 (2 for the finite-difference analogy;
+    # the P2 FEM on L/128 and the shared Crank–Nicolson steps leave errors far below the
+    # finest lattice's).
+    assert fitted_order(levels, errors["relative_l2"]) >= 1.7, errors
+    assert fitted_order(levels, errors["max_far"]) >= 1.7, errors
+    if kind != "triangular":
+        assert fitted_order(levels, errors["max"]) >= 1.7, errors
+    assert np.all(np.diff(errors["relative_l2"]) < 0)
+    return errors
+
+
+@pytest.mark.parametrize(("name", "kind", "levels"), [(c, k, d) for c, k, d, _ in LATTICES],
+                         ids=[k for _, k, _, _ in LATTICES])  # fmt: skip
+def test_lattice_dem_fem_difference_falls_at_second_order(name, kind, levels):
+    _check_orders(name, kind, levels)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("name", "kind", "levels"), [(c, k, s) for c, k, _, s in LATTICES],
+                         ids=[k for _, k, _, _ in LATTICES])  # fmt: skip
+def test_lattice_dem_fem_difference_falls_at_second_order_on_finer_lattices(name, kind, levels):
+    errors = _check_orders(name, kind, levels)
+    print(kind, levels, {key: value.tolist() for key, value in errors.items()})
