@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import fields
 
@@ -160,3 +161,80 @@ def test_bad_case_values_name_the_field(edit, field_name, reason):
     message = str(caught.value)
     assert field_name in message and reason in message, message
     assert "\n" not in message
+
+
+# ------------------------------------------------------------------ malformed case files
+def edited(name: str, *edits: tuple[str, str]) -> str:
+    """A bundled case's text with each (old, new) edit applied once; every edit must hit."""
+    text = (CASES_DIR / f"{name}.toml").read_text()
+    for old, new in edits:
+        assert old in text, old  # the edit must hit the file, or the test proves nothing
+        text = text.replace(old, new, 1)
+    return text
+
+
+MALFORMED = [
+    # (id, case file text or a special path, text the one line must hold)
+    ("typo", edited("punch_2d", ("count = 1000", "cuont = 1000")),
+     "particles.cuont = 1000: unknown key; known: initial, positions"),
+    ("wrong type", edited("punch_2d", ("radius_max = 2.0e-3", 'radius_max = "2 mm"')),
+     "particles.radius_max = '2 mm': must be a number"),
+    ("missing required", edited("punch_2d", ("count = 1000\n", "")),
+     "particles.count = 'missing': this key is required"),
+    ("missing section", re.sub(r"\[box\].*?(?=\[particles\])", "", edited("punch_2d"), flags=re.S),
+     "[box] = 'missing': this section is required"),
+    ("R_min > R_max", edited("punch_2d", ("radius_min = 1.0e-3", "radius_min = 3.0e-3")),
+     "particles.radius_min = 0.003: must not exceed particles.radius_max = 0.002"),
+    ("too many particles",
+     edited("punch_2d", ('initial = "packed"', 'initial = "loose"'), ("count = 1000", "count = 5000")),
+     "particles.count = 5000: more particles than fit in the box"),
+    ("too many lattice rows", edited("lattice_2d", ("rows = 0 ", "rows = 100 ")),
+     "lattice.rows = 100: more rows than fit"),
+    ("lattice kind of the other dimension", edited("lattice_2d", ('kind = "square"', 'kind = "cubic"')),
+     "lattice.kind = 'cubic': does not fit case.dim = 2"),
+    ("lattice H given twice",
+     edited("lattice_2d",
+            ('conductance = "constant"', 'conductance = "constant"\nconstant_conductance = 5e-3')),
+     "heat.constant_conductance = 0.005: is set by lattice.conductivity"),
+    ("radii of the wrong length",
+     edited("two_spheres", ("radii = [2.0e-3, 1.5e-3]", "radii = [2e-3, 1e-3, 1e-3]")),
+     "particles.radii = [0.002, 0.001, 0.001]: must hold 1 or 2 values"),
+    ("point of the wrong dimension", edited("two_spheres", ("[0.0515, 0.05]]", "[0.0515, 0.05, 0.0]]")),
+     "particles.positions = [[0.048, 0.05], [0.0515, 0.05, 0.0]]: every point must have 2 components"),
+    ("unknown hot wall", edited("chain", ('hot_walls = ["left"]', 'hot_walls = ["middle"]')),
+     "box.hot_walls = 'middle': no such wall"),
+    ("bad TOML", edited("punch_2d", ("[case]", "[case")), "not valid TOML"),
+    ("missing file", "<missing>", "cannot read the case file (FileNotFoundError"),
+    ("directory", "<directory>", "cannot read the case file (IsADirectoryError"),
+    ("not text", "<binary>", "cannot read the case file (UnicodeDecodeError"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"), [m[1:] for m in MALFORMED], ids=[m[0] for m in MALFORMED]
+)
+def test_malformed_case_files_give_one_line_naming_the_key_and_exit_code_3(
+    text, expected, tmp_path, capsys
+):
+    from coupling.cli import main
+    from dem.errors import EXIT_INPUT_ERROR
+
+    path = tmp_path / "case.toml"
+    if text == "<missing>":
+        path = tmp_path / "no_such_case.toml"
+    elif text == "<directory>":
+        path = tmp_path / "folder.toml"
+        path.mkdir()
+    elif text == "<binary>":
+        path.write_bytes(b"\xff\xfe[case]\x00")
+    else:
+        path.write_text(text, encoding="utf-8")
+    code = main(["run", str(path), "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code == EXIT_INPUT_ERROR, err
+    lines = err.strip().splitlines()
+    # One line, no traceback: `demfem: error: <key> = <value>: <what is wrong>`.
+    assert len(lines) == 1 and lines[0].startswith("demfem: error: "), err
+    assert "Traceback" not in err
+    assert expected in lines[0], lines[0]
+    assert not (tmp_path / "run").exists()  # refused before anything is written
