@@ -27,11 +27,19 @@ def smoke_case(name: str, *overrides: str):
     return load_case(path, [*load_case(path).case.smoke, *overrides])
 
 
+_RUNS: dict[tuple[str, ...], Simulation] = {}
+
+
 def run_case(name: str, *overrides: str) -> Simulation:
-    case = smoke_case(name, *overrides)
-    simulation = Simulation(case, build_scene(case))
-    simulation.run()
-    return simulation
+    """The case run in its smoke size (once per module: the analytic checks and the
+    every-case test share the runs)."""
+    key = (name, *overrides)
+    if key not in _RUNS:
+        case = smoke_case(name, *overrides)
+        simulation = Simulation(case, build_scene(case))
+        simulation.run()
+        _RUNS[key] = simulation
+    return _RUNS[key]
 
 
 def mechanics(name: str, *overrides: str) -> Simulation:
@@ -57,10 +65,9 @@ NAMES = [path.stem for path in list_cases()]
     [pytest.param(n, marks=pytest.mark.slow) if n in LONG else n for n in NAMES],
 )
 def test_every_bundled_case_loads_builds_and_runs_in_its_smoke_size(name):
-    case = smoke_case(name)
+    simulation = run_case(name)
+    case = simulation.case
     assert case.case.name == name
-    simulation = Simulation(case, build_scene(case))
-    simulation.run()
     if case.heat.enabled and case.heat.duration > 0:
         ledger = simulation.heat.stepper.ledger
         # The ledger closes to round-off (dem.thermal: each term from its own fluxes).

@@ -92,8 +92,9 @@ def test_triangular_lattice_homogenises_to_root_three_h_and_the_dem_experiment_a
         case.lattice.conductivity / case.lattice.capacity, rel=1e-12
     )
     # K_DEM/K_affine = 1 against the sample's own affine K_xx: the steady profile is linear
-    # away from the hot and cold corners, whose sites lack a neighbour (measured: 1 − 4e-4).
-    assert virtual_conductivity(scene, conductance) / k[0, 0] == pytest.approx(1.0, rel=2e-3)
+    # away from the hot and cold walls' corner sites, which lack a neighbour (measured:
+    # 1 + 7.6e-5, 1 − 2.5e-5, 1 − 2.5e-6 at 12, 24, 48 columns); 1e-3 bounds it.
+    assert virtual_conductivity(scene, conductance) / k[0, 0] == pytest.approx(1.0, rel=1e-3)
 
 
 def lattice_errors(name: str, kind: str, levels: list[int]) -> dict[str, np.ndarray]:
