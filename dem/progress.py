@@ -44,6 +44,8 @@ class Progress:
     unit : the unit of ``done`` and ``total``, shown after them
     may_stop_early : the loop may end before ``total`` (the ETA is then an upper bound)
     stream : where to draw; None for standard error. Nothing is drawn unless it is a terminal.
+    start : the value of ``done`` when the bar starts (a loop resumed from a checkpoint):
+        the rate is measured from there, ``elapsed · (total − done) / (done − start)``
     """
 
     def __init__(
@@ -54,6 +56,7 @@ class Progress:
         *,
         may_stop_early: bool = False,
         stream: TextIO | None = None,
+        start: float = 0.0,
     ) -> None:
         self.label = label
         self.total = float(total)
@@ -62,7 +65,8 @@ class Progress:
         self.stream = stream if stream is not None else sys.stderr
         self.interactive = bool(getattr(self.stream, "isatty", lambda: False)())
         self.started = time.perf_counter()
-        self.done = 0.0
+        self.start = float(start)
+        self.done = self.start
         self._drawn = 0.0
 
     @property
@@ -71,9 +75,9 @@ class Progress:
 
     def eta(self) -> float | None:
         """Estimated wall time to go [s]; None before anything is done."""
-        if self.done <= 0 or self.total <= 0:
+        if self.done <= self.start or self.total <= 0:
             return None
-        return self.elapsed * max(self.total - self.done, 0.0) / self.done
+        return self.elapsed * max(self.total - self.done, 0.0) / (self.done - self.start)
 
     def eta_text(self) -> str:
         eta = self.eta()

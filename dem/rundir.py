@@ -8,6 +8,8 @@ Layout (``docs/architecture.md`` shows how it is used)::
       run.log            the run's log (also shown on the terminal)
       steps.csv          one row per step (dem.io.log.StepLog)
       state/state_NNNNNN.h5   state files (dem.io.state; docs/state-format.md)
+      state/checkpoint.h5     the last checkpoint (dem.io.checkpoint): what --resume continues
+      state/interrupted.h5    after Ctrl-C: the state the run stopped at (a checkpoint too)
       vtk/particles.pvd, vtk/contacts.pvd and their VTU files (dem.io.vtk)
 """
 
@@ -88,6 +90,35 @@ class RunDirectory:
         (self.path / "versions.json").write_text(json.dumps(package_versions(), indent=2) + "\n")
         self.logger = self._open_log()
 
+    @classmethod
+    def reopen(cls, path: str | Path) -> RunDirectory:
+        """An existing run directory, to continue its run (``demfem run --resume``): nothing
+        is rewritten, and the log is appended to.
+
+        Raises
+        ------
+        InputError
+            when ``path`` holds no ``case.toml`` (it is not a run directory).
+        """
+        self = cls.__new__(cls)
+        self.path = Path(path)
+        if not (self.path / "case.toml").is_file():
+            raise InputError("--resume", str(self.path), "is not a run directory (no case.toml)")
+        for sub in ("state", "vtk"):
+            (self.path / sub).mkdir(exist_ok=True)
+        self.logger = self._open_log(mode="a")
+        return self
+
+    @property
+    def checkpoint_path(self) -> Path:
+        """The last checkpoint, which ``--resume`` continues from."""
+        return self.path / "state" / "checkpoint.h5"
+
+    @property
+    def interrupted_path(self) -> Path:
+        """The state an interrupted run stopped at."""
+        return self.path / "state" / "interrupted.h5"
+
     def state_path(self, step: int) -> Path:
         """Path of the state file written at ``step``."""
         return self.path / "state" / f"state_{step:06d}.h5"
@@ -100,11 +131,11 @@ class RunDirectory:
     def steps_csv(self) -> Path:
         return self.path / "steps.csv"
 
-    def _open_log(self) -> logging.Logger:
+    def _open_log(self, mode: str = "w") -> logging.Logger:
         logger = logging.getLogger(f"demfem.run.{id(self)}")
         logger.setLevel(logging.INFO)
         logger.propagate = False
-        handler = logging.FileHandler(self.path / "run.log", mode="w", encoding="utf-8")
+        handler = logging.FileHandler(self.path / "run.log", mode=mode, encoding="utf-8")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         logger.addHandler(handler)
         console = logging.StreamHandler(sys.stderr)
