@@ -41,6 +41,12 @@ MAX_CELLS_PER_PARTICLE = 8
 #: Cells are this much wider than strictly needed, so that floor(x / width) rounding can
 #: never put two particles within reach two cells apart.
 _CELL_MARGIN = 1e-9
+#: Tables with fewer rows are refreshed on one thread. On the shared 2-core machine (load
+#: 13–15, medians of 200 interleaved calls) the parallel refresh of the flagship's 2449
+#: rows took 16–28 ms, the serial one 0.21 ms; at 29199 rows 20 ms against 2.6 ms; a step
+#: of 30 spheres fell from 23 ms to 0.65 ms. A row costs about 90 ns on one thread, so
+#: the pool (2 cores at best) can pay off only for tables of about 1e5 rows and more.
+SERIAL_REFRESH_ROWS = 100_000
 #: Headroom added when the per-particle capacity grows, so a packing that slowly gains
 #: neighbours does not regrow at every rebuild.
 _GROWTH = 1.25
@@ -245,7 +251,7 @@ class Detector:
         if reason:
             self.last_rebuild_moved = self.moved if reason == "moved" else math.inf
             return self._rebuild(position, radius, obstacles, previous, reason)
-        kernels.refresh_candidates(
+        _refresh(
             previous.kind, previous.candidate, previous.antagonist, position, radius,
             *obstacles.kernel_arguments(), previous.gap, previous.normal, previous.point,
         )  # fmt: skip
@@ -556,7 +562,7 @@ class Detector:
             self._pair_slots, self._pair_count, self._wall_mask, self._punch_hit, n_walls,
             self._offset, table.kind, table.candidate, table.antagonist,
         )  # fmt: skip
-        kernels.refresh_candidates(
+        _refresh(
             table.kind, table.candidate, table.antagonist, position, radius,
             *obstacles.kernel_arguments(), table.gap, table.normal, table.point,
         )  # fmt: skip
@@ -594,6 +600,15 @@ class Detector:
                 previous.keys()[row].tolist(),
                 "the table must be strictly sorted by (kind, candidate, antagonist)",
             )
+
+
+def _refresh(*arguments) -> None:
+    """The refresh kernel for the table's size: one thread below ``SERIAL_REFRESH_ROWS`` rows
+    (the first argument, ``kind``, has one entry a row), the thread pool above."""
+    if arguments[0].shape[0] < SERIAL_REFRESH_ROWS:
+        kernels.refresh_candidates_serial(*arguments)
+    else:
+        kernels.refresh_candidates(*arguments)
 
 
 def _non_negative(field: str, value: float) -> float:

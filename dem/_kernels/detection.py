@@ -43,6 +43,7 @@ __all__ = [
     "displacement_since",
     "gather_candidates",
     "refresh_candidates",
+    "refresh_candidates_serial",
     "search_candidates",
 ]
 
@@ -350,27 +351,49 @@ def refresh_candidates(
     Row r is written by iteration r alone (race-free). The rebuild calls this too, so a
     candidate's geometry is bitwise the same whether it was just found or carried over.
     """
-    dim = position.shape[1]
     for r in prange(kind.shape[0]):
-        i = candidate[r]
-        if kind[r] == SPHERE_SPHERE:
-            g, n0, n1, n2 = _pair_contact(position, radius, i, antagonist[r])
-        elif kind[r] == SPHERE_WALL:
-            g, n0, n1, n2 = _wall_contact(
-                position, radius, i, wall_normal, wall_offset, antagonist[r]
-            )
-        else:
-            g, n0, n1, n2 = _punch_contact(
-                position, radius, i, punch_shape, punch_centre, punch_half
-            )
-        gap[r] = g
-        normal[r, 0] = n0
-        normal[r, 1] = n1
-        if dim == 3:
-            normal[r, 2] = n2
-        reach = radius[i] + 0.5 * g
-        for a in range(dim):
-            point[r, a] = position[i, a] - normal[r, a] * reach
+        _refresh_row(
+            r, kind, candidate, antagonist, position, radius, wall_normal, wall_offset,
+            punch_shape, punch_centre, punch_half, gap, normal, point,
+        )  # fmt: skip
+
+
+@njit(**JIT)
+def refresh_candidates_serial(
+    kind, candidate, antagonist, position, radius, wall_normal, wall_offset,
+    punch_shape, punch_centre, punch_half, gap, normal, point,
+):  # fmt: skip
+    """:func:`refresh_candidates` on one thread, row by row (the same rows, bitwise): for
+    tables too small to pay for waking the thread pool (``SERIAL_REFRESH_ROWS``)."""
+    for r in range(kind.shape[0]):
+        _refresh_row(
+            r, kind, candidate, antagonist, position, radius, wall_normal, wall_offset,
+            punch_shape, punch_centre, punch_half, gap, normal, point,
+        )  # fmt: skip
+
+
+@njit(**JIT)
+def _refresh_row(
+    r, kind, candidate, antagonist, position, radius, wall_normal, wall_offset,
+    punch_shape, punch_centre, punch_half, gap, normal, point,
+):  # fmt: skip
+    """Gap, normal and point of row r (the body of both refresh kernels)."""
+    dim = position.shape[1]
+    i = candidate[r]
+    if kind[r] == SPHERE_SPHERE:
+        g, n0, n1, n2 = _pair_contact(position, radius, i, antagonist[r])
+    elif kind[r] == SPHERE_WALL:
+        g, n0, n1, n2 = _wall_contact(position, radius, i, wall_normal, wall_offset, antagonist[r])
+    else:
+        g, n0, n1, n2 = _punch_contact(position, radius, i, punch_shape, punch_centre, punch_half)
+    gap[r] = g
+    normal[r, 0] = n0
+    normal[r, 1] = n1
+    if dim == 3:
+        normal[r, 2] = n2
+    reach = radius[i] + 0.5 * g
+    for a in range(dim):
+        point[r, a] = position[i, a] - normal[r, a] * reach
 
 
 @njit(**JIT)
