@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 
+import checkpoint_runs
 import numpy as np
 import pytest
 
@@ -145,3 +146,17 @@ def test_deposition_is_reproducible_from_the_seed():
     assert not np.array_equal(
         build_scene(other).bodies.radius, build_scene(small_case()).bodies.radius
     )
+
+
+def test_progress_lines_give_the_estimated_time_to_go(tmp_path):
+    # A progress line at every step: the deposition and punching may stop early at rest, so
+    # their estimate is an upper bound ("≤"); the frozen heating runs its full duration.
+    case = checkpoint_runs.small_case("run.progress_interval=1e-6")
+    run_dir = RunDirectory(tmp_path / "run", case)
+    Simulation(case, build_scene(case), run_dir).run()
+    run_dir.close()
+    lines = (run_dir.path / "run.log").read_text().splitlines()
+    deposition = [line for line in lines if " deposition: t = " in line]
+    heating = [line for line in lines if " heating (frozen): t = " in line]
+    assert deposition and all("; ETA ≤" in line for line in deposition)
+    assert heating and all("; ETA " in line and "≤" not in line for line in heating)
