@@ -16,6 +16,9 @@ answer:
   measure, so the condition conducts what the part's contacts do; an imposed temperature
   where the half-cell correction fails), the reservoirs at their temperatures; walls
   without a conducting contact, and the free surface, adiabatic;
+* radiation, when the case has it on: the network's linearised radiative conductances at
+  the freeze (:mod:`dem.radiation`) are added to the contact conductances before
+  homogenising, so that they enter K and the punch's and walls' Robin coefficients;
 * the initial field: the DEM temperatures at the freeze, each node taking the temperature
   of the nearest particle;
 * P1 elements with the capacity lumped (:class:`fem_reference.HeatProblem`'s
@@ -205,7 +208,9 @@ def run_dem(case: Case, run_dir: RunDirectory | None = None) -> DemRun:
     def capture(normal_force):
         network = original_freeze(normal_force)
         frozen["temperature"] = scene.bodies.temperature.copy()
-        frozen["conductance"] = network.conductance.copy()
+        # Radiation, when on, is part of the network the continuum is derived from: its
+        # linearised conductances (at the temperatures of the freeze) add to the rows'.
+        frozen["conductance"] = network.conductance + network.radiation
         frozen["scene"] = simulation._snapshot()
         return network
 
@@ -356,6 +361,10 @@ def _assemble_metrics(case, simulation, state, problem, fields, march, diameter)
         "fem": march["fem_flow"],
     }
     dem_heat = outputs[-1]["reservoir_punch"] - outputs[0]["reservoir_punch"]
+    if case.heat.radiation:
+        # What the reservoirs radiated into the bed: the punch's, and the walls' (at the
+        # bed's initial temperature, a small negative share).
+        dem_heat += outputs[-1]["radiated"] - outputs[0]["radiated"]
     fem_heat = march["fem_terms"][-1].get("punch", 0.0)
     metrics["punch_heat"] = {
         "dem": dem_heat,
