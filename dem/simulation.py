@@ -240,7 +240,15 @@ class Simulation:
             )
         checkpoint = read_checkpoint(checkpoint_path)
         run_dir = RunDirectory.reopen(directory)
-        simulation = cls(case, checkpoint.scene, run_dir, _checkpoint=checkpoint)
+        try:
+            simulation = cls(case, checkpoint.scene, run_dir, _checkpoint=checkpoint)
+        except (KeyError, IndexError, TypeError) as error:
+            run_dir.close()
+            raise InputError(
+                str(checkpoint_path),
+                "/extra/checkpoint",
+                f"incomplete or from another version of the workbench ({error!r} missing or wrong)",
+            ) from None
         versions_path = directory / "versions.json"
         if versions_path.is_file():
             then = json.loads(versions_path.read_text())
@@ -663,10 +671,15 @@ class Simulation:
         arrays: dict = {"detector": self.detector.state()}
         if loop is not None and loop.previous_set is not None:
             arrays["previous_set"] = loop.previous_set
-        # The force average's deque, concatenated (one HDF5 dataset costs ~0.4 ms to create).
+        # The force average's deque, concatenated (one HDF5 dataset costs ~0.4 ms to
+        # create), each distinct candidate-key block once (they are mostly all the same).
+        blocks: dict[bytes, int] = {}
+        for keys, _ in self._forces:
+            blocks.setdefault(keys, len(blocks))
         arrays["forces"] = {
-            "keys": bytes_array(b"".join(keys for keys, _ in self._forces)),
-            "key_bytes": np.array([len(keys) for keys, _ in self._forces], dtype=np.int64),
+            "keys": bytes_array(b"".join(blocks)),
+            "key_bytes": np.array([len(keys) for keys in blocks], dtype=np.int64),
+            "key_block": np.array([blocks[keys] for keys, _ in self._forces], dtype=np.int64),
             "force": np.concatenate([force for _, force in self._forces] or [np.zeros(0)]),
             "force_count": np.array([len(force) for _, force in self._forces], dtype=np.int64),
         }
@@ -718,16 +731,14 @@ class Simulation:
         if not detector["fresh"]:
             self.detector.restore(arrays["detector"], self.scene.candidates)
         forces = arrays["forces"]
-        keys = np.asarray(forces["keys"], dtype=np.uint8).tobytes()
-        key_ends = np.cumsum(np.atleast_1d(forces["key_bytes"]))
-        force_ends = np.cumsum(np.atleast_1d(forces["force_count"]))
+        data = np.asarray(forces["keys"], dtype=np.uint8).tobytes()
+        key_ends = np.cumsum(np.atleast_1d(forces["key_bytes"])).tolist()
+        blocks = [data[start:end] for start, end in zip([0, *key_ends[:-1]], key_ends, strict=True)]
+        force_ends = np.cumsum(np.atleast_1d(forces["force_count"])).tolist()
         force = np.asarray(forces["force"], dtype=np.float64)
-        for k in range(meta["forces"]):
-            key_start = key_ends[k - 1] if k else 0
-            force_start = force_ends[k - 1] if k else 0
-            self._forces.append(
-                (keys[key_start : key_ends[k]], force[force_start : force_ends[k]].copy())
-            )
+        for k, block in enumerate(np.atleast_1d(forces["key_block"]).tolist()[: meta["forces"]]):
+            start = force_ends[k - 1] if k else 0
+            self._forces.append((blocks[block], force[start : force_ends[k]].copy()))
         self._heating = bool(meta["heating"])
         self._next_heat_output = float(meta["next_heat_output"])
         self._heat_frames = int(meta["heat_frames"])
