@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -48,6 +49,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("demfem: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # the output piped into a reader that stopped (| head)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -182,12 +186,14 @@ def _load(args: argparse.Namespace):
 def _list(args: argparse.Namespace) -> int:
     from cases import list_cases, load_case
 
-    for path in list_cases():
-        case = load_case(path)
+    cases = [(path, load_case(path)) for path in list_cases()]
+    width = max(len(case.case.name) for _, case in cases) + 2
+    for path, case in cases:
         print(
-            f"{case.case.name:<16} {case.dim}D  {case.particles.count:>6} particles  {case.case.description}"
+            f"{case.case.name:<{width}} {case.dim}D  {case.particles.count:>6} particles  "
+            f"{case.case.description}"
         )
-        print(f"{'':<16} {path}")
+        print(f"{'':<{width}} {path}")
     return 0
 
 
@@ -227,6 +233,12 @@ def _compare(args: argparse.Namespace) -> int:
     if args.repack:
         args.overrides = ["particles.initial=loose", *args.overrides]
     case = _load(args)
+    if case.punch is None and case.particles.initial != "lattice":
+        raise InputError(
+            "case", case.case.name,
+            "has neither a punch nor a lattice: there is no continuum to compare it with "
+            "(run it with demfem run)",
+        )  # fmt: skip
     if args.baseline is not None:
         from coupling.regression import read_baseline
 
