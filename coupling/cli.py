@@ -75,7 +75,14 @@ def _parser() -> argparse.ArgumentParser:
     _case_arguments(case)
     case.set_defaults(handler=_case)
 
-    run = commands.add_parser("run", help="build a case's scene and write its run directory")
+    run = commands.add_parser(
+        "run",
+        help="build a case's scene and write its run directory",
+        description="Run a case's DEM: deposition (a loose start), the punch pressed in with "
+        "the heat coupled, then the heating (on the frozen network, or fully coupled). Writes "
+        "the run directory: the resolved case, the log, steps.csv, heat.csv, HDF5 states, "
+        "VTU series. A blow-up stops the run with its diagnosis and state/last_good.h5.",
+    )
     _case_arguments(run)
     run.add_argument("--out", type=Path, help="run directory (default: runs/<case name>)")
     run.add_argument(
@@ -90,7 +97,13 @@ def _parser() -> argparse.ArgumentParser:
 
     compare = commands.add_parser(
         "compare",
-        help="run a punch case's DEM and its FEM reference and compare them (metrics.json)",
+        help="run a punch (or lattice) case's DEM and its FEM reference and compare them",
+        description="The DEM of the case, then the FEM of the same geometry with K, C and h_a "
+        "homogenised from the DEM's frozen state (never fitted), over the same heating "
+        "window; θ = (T − T0)/(T_punch − T0) compared at the particle centres and on the "
+        "mesh, probe histories, punch heat, both energy ledgers, the verdict against the "
+        "case's [compare] tolerances. Writes metrics.json and fem/final.vtu into the run "
+        "directory and prints a summary table (docs/validation.md discusses the flagship).",
     )
     _case_arguments(compare)
     compare.add_argument("--out", type=Path, help="run directory (default: runs/<case name>)")
@@ -151,7 +164,7 @@ def _parser() -> argparse.ArgumentParser:
 #: Modules that add their own subcommand: each has ``register(commands)``, which adds a
 #: parser to the argparse sub-parsers ``commands`` and sets its ``handler`` (a function of
 #: the parsed arguments returning the exit code). Their top level imports nothing heavy.
-_COMMAND_MODULES: tuple[str, ...] = ()
+_COMMAND_MODULES: tuple[str, ...] = ("coupling.report", "coupling.bench", "coupling.sweep")
 
 
 def _case_arguments(parser: argparse.ArgumentParser) -> None:
