@@ -733,7 +733,7 @@ class Simulation:
         forces = arrays["forces"]
         data = np.asarray(forces["keys"], dtype=np.uint8).tobytes()
         key_ends = np.cumsum(np.atleast_1d(forces["key_bytes"])).tolist()
-        blocks = [data[start:end] for start, end in zip([0, *key_ends[:-1]], key_ends, strict=True)]
+        blocks = [data[start:end] for start, end in zip([0, *key_ends][:-1], key_ends, strict=True)]
         force_ends = np.cumsum(np.atleast_1d(forces["force_count"])).tolist()
         force = np.asarray(forces["force"], dtype=np.float64)
         for k, block in enumerate(np.atleast_1d(forces["key_block"]).tolist()[: meta["forces"]]):
