@@ -223,3 +223,21 @@ def test_a_bad_study_file_is_an_input_error_naming_the_key(tmp_path, capsys, tex
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and field in error and "Traceback" not in error
     assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_zipped_keys_vary_together_as_one_factor(tmp_path):
+    (tmp_path / "points.py").write_text(POINTS)
+    path = tmp_path / "study.toml"
+    path.write_text(
+        '[study]\nname = "zipped"\nkind = "function"\nfunction = "points.py:square"\n'
+        'metrics = ["value"]\n[fixed]\nscale = 1.0\n'
+        "[parameters]\ny = [0.5, 2.0]\n[zip]\nx = [1, 2, 3]\nz = [10, 20, 30]\n"
+    )
+    study = load_study(path)
+    # 2 values of y times the 3 zipped (x, z) pairs, not 2·3·3.
+    assert [(p.varied["y"], p.varied["x"], p.varied["z"]) for p in study.points] == [
+        (y, x, 10 * x) for y in (0.5, 2.0) for x in (1, 2, 3)
+    ]
+    run_sweep(study, tmp_path / "out", workers=1, echo=lambda line: None)
+    header = (tmp_path / "out" / "results.csv").read_text().splitlines()[0]
+    assert header == "id,status,y,x,z,value,elapsed_s,error"
