@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The workbench's two commands, each doing its own set-up first:
 #
-#   ./tasks.sh demo    the main job: the flagship comparison (cases/punch_2d.toml, DEM and FEM)
+#   ./tasks.sh demo    the main job: the flagship comparison (cases/punch_2d.toml, DEM, FEM, report)
 #   ./tasks.sh test    the test suite (fast default run; extra arguments go to pytest)
 #   ./tasks.sh setup   only the set-up
 #
@@ -63,7 +63,7 @@ task=${1:-}
 shift || true
 case "$task" in
   setup) setup ;;
-  demo) setup; exec "$VENV/bin/demfem" compare punch_2d --out runs/punch_2d --force "$@" ;;
+  demo) setup; exec "$VENV/bin/demfem" compare punch_2d --out runs/punch_2d --force --report "$@" ;;
   test) setup; exec "$VENV/bin/python" -m pytest "$@" ;;
   *) echo "usage: ./tasks.sh demo | test [pytest arguments] | setup" >&2; exit 2 ;;
 esac
