@@ -85,6 +85,17 @@ def test_stopped_during_the_coupled_heating(straight_coupled, tmp_path):
     assert_same_run(straight_coupled, resumed)
 
 
+@pytest.mark.slow
+def test_stopped_with_radiation_between_two_linearisations(tmp_path):
+    # Radiation re-linearised every 2 frozen steps: the lagged network and its age carry over.
+    overrides = ("heat.radiation=true", "heat.radiation_interval=2")
+    reference = checkpoint_runs.straight(*overrides)
+    resumed = stop_and_resume(
+        small_case(*overrides), tmp_path / "run", ("heating (frozen)", 3, None)
+    )
+    assert_same_run(reference, resumed)
+
+
 def test_periodic_checkpoints_change_nothing(straight, tmp_path):
     # A checkpoint every 0.2 s of wall time (a run takes over 1 s): the run must not notice.
     simulation = start_run(small_case(), tmp_path / "run")
