@@ -409,7 +409,11 @@ def energy_ledger_figure(
         ax.set_title(f"{title} energy ledger")
         ax.set_xlabel("heating time t [s]")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="small")
+        if ledger:
+            ax.legend(fontsize="small")
+        else:
+            ax.text(0.5, 0.5, "not in this run's metrics", transform=ax.transAxes,
+                    ha="center", color="gray")  # fmt: skip
     axes[0].set_ylabel("cumulative energy [J]")
     fig.savefig(path)
     plt.close(fig)
@@ -444,7 +448,11 @@ def metrics_history_figure(
     axes[1].set_title("punch heat flow")
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize="small")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small")
+        else:
+            ax.text(0.5, 0.5, "not in this run's metrics", transform=ax.transAxes,
+                    ha="center", color="gray")  # fmt: skip
     fig.savefig(path)
     plt.close(fig)
     return Path(path)

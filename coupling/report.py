@@ -62,9 +62,19 @@ class RunData:
         return float(self.case["particles"]["temperature_celsius"]) + _CELSIUS
 
     @property
+    def has_punch(self) -> bool:
+        return bool(self.case.get("punch", {}).get("enabled", "punch" in self.case))
+
+    @property
     def hot(self) -> float:
-        """T_punch [K]."""
-        return float(self.case["punch"]["temperature_celsius"]) + _CELSIUS
+        """The hot temperature of θ [K]: the punch's, or a lattice's hot wall's."""
+        if self.has_punch:
+            return float(self.case["punch"]["temperature_celsius"]) + _CELSIUS
+        return float(self.case["box"]["hot_temperature_celsius"]) + _CELSIUS
+
+    @property
+    def hot_name(self) -> str:
+        return "the punch" if self.has_punch else "the hot wall"
 
 
 # --------------------------------------------------------------------------------------
@@ -117,8 +127,11 @@ def load_run(run_dir: str | Path) -> RunData:
         case = tomllib.loads(_read_text(path / "case.toml"))
     except tomllib.TOMLDecodeError as error:
         raise InputError(str(path / "case.toml"), None, f"not valid TOML ({error})") from None
-    for section, key in (("case", "name"), ("particles", "temperature_celsius"),
-                         ("punch", "temperature_celsius"), ("mechanics", "dt")):  # fmt: skip
+    hot = (
+        ("punch", "temperature_celsius") if "punch" in case else ("box", "hot_temperature_celsius")
+    )
+    for section, key in (("case", "name"), ("particles", "temperature_celsius"), hot,
+                         ("mechanics", "dt")):  # fmt: skip
         if key not in case.get(section, {}):
             raise InputError(f"{path / 'case.toml'}:{section}.{key}", None, "missing")
     metrics = _read_json(path / "metrics.json")
@@ -173,7 +186,7 @@ def verdict(run: RunData) -> dict:
     }
     checks = []
     for key, value in values.items():
-        if key not in tolerances:
+        if key not in tolerances or (key == "punch_heat" and not run.has_punch):
             continue
         tolerance = float(tolerances[key])
         checks.append({"name": key.replace("_", " "), "key": f"compare.{key}", "value": value,
@@ -272,20 +285,22 @@ def _figures(run: RunData, out: Path, timings: dict) -> list[Figure]:
 
     started = time.perf_counter()
     plane = "the x–y plane seen from +z" if state.dim == 2 else (
-        "the vertical section through the punch's axis normal to y, each particle it cuts "
-        "drawn at its section radius")  # fmt: skip
+        "the slab one mean diameter thick around the vertical plane through the punch's axis "
+        "(normal to y), seen from −y, the nearer particles covering the farther")  # fmt: skip
+    force = figures.contact_segments(state, dt)[2]
+    contacts = (
+        f"Black bands: the contacts carrying a normal force, of width proportional to it (the "
+        f"largest, {force.max():.3g} N, is {figures.CONTACT_WIDTH:.1f} of the smallest radius "
+        "wide)" if len(force) else "No contact carries a normal force"
+    )  # fmt: skip
     chains = Figure(
         "force_chains", "Force chains and temperatures (the paper's Fig. 1)",
-        f"The DEM state at the end of the heating window ({window:.4g} s), {plane}. Black "
-        f"bands: the contacts carrying a normal force, of width proportional to it (the "
-        f"largest, {{fmax:.3g}} N, is {figures.CONTACT_WIDTH:.1f} of the smallest radius "
-        f"wide); particles coloured by θ = (T − T₀)/(T_punch − T₀) on a log scale, from "
-        f"θ ≤ {figures.THETA_FLOOR:g} (cold end) to 1 (the punch, hot end); T₀ to T_punch is "
+        f"The DEM state at the end of the heating window ({window:.4g} s), {plane}. "
+        f"{contacts}; particles coloured by θ = (T − T₀)/(T_hot − T₀) on a log scale, from "
+        f"θ ≤ {figures.THETA_FLOOR:g} (cold end) to 1 ({run.hot_name}, hot end); T₀ to T_hot is "
         f"{span}. Grey: the walls. Rendered off-screen by pyvista/VTK.",
     )  # fmt: skip
     chains.path = figures.force_chain_figure(state, dt, run.cold, run.hot, out / "force_chains.png")
-    force = figures.contact_segments(state, dt)[2]
-    chains.caption = chains.caption.format(fmax=float(force.max()) if len(force) else 0.0)
     figs.append(chains)
     timings["force chains"] = time.perf_counter() - started
 
@@ -293,7 +308,7 @@ def _figures(run: RunData, out: Path, timings: dict) -> list[Figure]:
     fem_map = Figure(
         "fem_maps", "FEM temperature and error maps",
         f"Left: the FEM temperature [°C] at the end of the window ({window:.4g} s), the colour "
-        f"scale from T₀ to T_punch ({span}). Right: θ_FEM − θ_DEM with the DEM θ coarse-grained "
+        f"scale from T₀ to T_hot ({span}). Right: θ_FEM − θ_DEM with the DEM θ coarse-grained "
         "onto the FEM nodes (the same width as K and C), positive where the continuum is "
         "hotter. Hatched: the punch."
         + (" 3D: the vertical section through the punch axis." if state.dim == 3 else ""),
@@ -311,13 +326,16 @@ def _figures(run: RunData, out: Path, timings: dict) -> list[Figure]:
     probe_times = np.asarray(times[: len(dem)])
     probes = Figure(
         "probes", "θ at the probes",
-        "θ = (T − T₀)/(T_punch − T₀) against heating time at the probe particles (on the "
+        "θ = (T − T₀)/(T_hot − T₀) against heating time at the probe particles (on the "
         "axis below the punch at the depths the name gives in mean diameters, and one beside "
         "the punch): DEM solid, FEM dashed (the FEM sampled at the same centres). Symmetric "
         "log scale, linear within ±10⁻⁶, so that values below 0 (a scheme's undershoot) show."
         + ("" if fem is not None else " This run's metrics hold no FEM probe histories."),
     )  # fmt: skip
-    probes.path = figures.probe_history_figure(probe_times, names, dem, fem, out / "probes.png")
+    if names:
+        probes.path = figures.probe_history_figure(probe_times, names, dem, fem, out / "probes.png")
+    else:
+        probes.note = "The case has no probes."
     figs.append(probes)
 
     ledger_dem = dem_ledger(run)
@@ -451,7 +469,8 @@ def _summary(run: RunData, result: dict) -> str:
         f"{case['case'].get('seed', '?')}): {_e(case['case'].get('description', ''))}. The DEM "
         f"and its continuum FEM reference were compared over {times[-1]:.4g} s of heating "
         f"from the freeze of the mechanics, at {len(times)} outputs.",
-        f"At the end, θ = (T − T₀)/(T_punch − T₀) at the {metrics.get('particles_compared', '?')} "
+        f"At the end, θ = (T − T₀)/(T_hot − T₀), T_hot {run.hot_name}'s {run.hot - _CELSIUS:.4g} °C, at "
+        f"the {metrics.get('particles_compared', '?')} "
         f"particle centres differs by relative L2 {_number(final.get('relative_l2'), 3)}, "
         f"relative L∞ {_number(final.get('relative_linf'), 3)} and mean |Δθ| "
         f"{_number(final.get('mean_absolute'), 3)}"
