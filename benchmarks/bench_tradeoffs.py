@@ -15,7 +15,7 @@ against run time with the Pareto front marked; :mod:`tradeoff_study`):
   punch pressed in, network frozen): 20 s of heating (quick: 10 s) against Crank–Nicolson
   at Δt = 1 ms.
 * ``nsgs`` — the NSCD solver's tolerance and sweep cap over the punching, against a
-  tightly converged run (tolerance 1e-6, same sweep order and warm start: the code's);
+  tightly converged run (tolerance 1e-5, same sweep order and warm start: the code's);
   judged by θ after the heating that follows, with the spread of the contact forces.
 * ``detection`` — the candidate table's skin and the alert distance over the punching:
   detection time, contacts missed against naive O(N²) detection at every step, and the
@@ -245,15 +245,17 @@ def knob_thermal_punch(size: str, repeats: int) -> Study:
 # ---------------------------------------------------------------- NSGS tolerance and cap
 def knob_nsgs(size: str, repeats: int) -> Study:
     heating = {"tiny": 1.0, "quick": 10.0, "full": 20.0}[size]
-    # The reference's tolerance: 1e-6 takes about ten times the sweeps of the default 1e-4
-    # over the punching; tighter would take minutes a run on this machine.
-    reference_tol, reference_cap = {"tiny": 1e-5, "quick": 1e-6, "full": 1e-6}[size], 10_000
+    # The reference's tolerance: 1e-5 takes 2596 sweeps a step over the punching (measured),
+    # twelve times the default 1e-4; tighter would take tens of minutes a run here, and the
+    # floor row shows that the packing's chaos, not the tolerance, sets θ's difference.
+    reference_tol, reference_cap = {"tiny": 1e-5, "quick": 1e-5, "full": 1e-5}[size], 10_000
     plan = {
         "tiny": [("tolerance", 1e-2, 2000), ("cap", reference_tol, 20)],
         "quick": [("tolerance", t, 2000) for t in (1e-2, 1e-3, 1e-4)]
-        + [("cap", reference_tol, c) for c in (30, 100)],
-        "full": [("tolerance", t, 2000) for t in (1e-2, 1e-3, 1e-4, 1e-5)]
-        + [("cap", reference_tol, c) for c in (10, 30, 100, 300, 1000)],
+        + [("cap", reference_tol, 30), ("floor", 0.8 * reference_tol, reference_cap)],
+        "full": [("tolerance", t, 2000) for t in (1e-2, 1e-3, 3e-4, 1e-4, 3e-5)]
+        + [("cap", reference_tol, c) for c in (10, 30, 100, 300)]
+        + [("floor", 0.8 * reference_tol, reference_cap)],
     }[size]
 
     def one(tol, cap):
@@ -280,7 +282,9 @@ def knob_nsgs(size: str, repeats: int) -> Study:
              "error": 0.0, "reference": True, "sweeps/step": ref_phase.sweeps_per_step,
              "unconverged steps": ref_phase.unconverged}]  # fmt: skip
     for group, tol, cap in plan:
-        setting = f"tol {tol:g}" if group == "tolerance" else f"cap {cap}"
+        setting = {"tolerance": f"tol {tol:g}", "cap": f"cap {cap}"}.get(
+            group, f"floor: tol {tol:g}"
+        )
         try:
             elapsed, phase, force, theta = one(tol, cap)
         except RunError as error:  # the run refused to go on: a result, not a crash
@@ -313,6 +317,9 @@ def knob_nsgs(size: str, repeats: int) -> Study:
         "reference's, over the candidate pairs both runs hold, rms and max over the largest "
         "reference force. Forces of a hyperstatic packing are not unique: a spread at "
         "converged tolerances is the non-uniqueness, and θ is the judge.",
+        "The floor row converges as tightly as the reference (tolerance 0.8× the "
+        "reference's): its distance to the reference is what the chaos of the packing "
+        "alone gives — two equally converged punchings end in different packings.",
         *[f"Failed (the blow-up check stopped it): {f}" for f in failures],
     ]
     return Study("nsgs", "NSGS tolerance and sweep cap over the punching",
@@ -478,7 +485,9 @@ def knob_fem(size: str, repeats: int) -> Study:
         "(relative L2 of θ_FEM − θ_DEM at the end).",
     ]
     if not with_order:
-        notes.append("Element order: coupling.compare.compare takes no element_order yet; no P2 rows.")
+        notes.append(
+            "Element order: coupling.compare.compare takes no element_order yet; no P2 rows."
+        )
     return Study("fem", "FEM element size and order, coarse-graining width",
                  "max |θ − θ_finest| at the end [-]", rows, repeats, notes)  # fmt: skip
 
@@ -538,9 +547,25 @@ KNOBS = {
 #: Repeats by size and knob: a knob whose every setting is a whole punch run (mechanics
 #: deterministic, only the timing noisy) is repeated less.
 REPEATS = {
-    "tiny": dict.fromkeys(("thermal_chain", "thermal_punch", "nsgs", "detection", "fem", "freeze"), 1),
-    "quick": {"thermal_chain": 3, "thermal_punch": 3, "nsgs": 1, "detection": 1, "fem": 1, "freeze": 3},
-    "full": {"thermal_chain": 5, "thermal_punch": 5, "nsgs": 1, "detection": 3, "fem": 1, "freeze": 3},
+    "tiny": dict.fromkeys(
+        ("thermal_chain", "thermal_punch", "nsgs", "detection", "fem", "freeze"), 1
+    ),
+    "quick": {
+        "thermal_chain": 3,
+        "thermal_punch": 3,
+        "nsgs": 1,
+        "detection": 1,
+        "fem": 1,
+        "freeze": 3,
+    },
+    "full": {
+        "thermal_chain": 5,
+        "thermal_punch": 5,
+        "nsgs": 1,
+        "detection": 3,
+        "fem": 1,
+        "freeze": 3,
+    },
 }
 
 

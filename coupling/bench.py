@@ -24,6 +24,7 @@ This module's top level imports nothing heavy: the CLI loads it for ``--help``.
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import time
@@ -88,12 +89,20 @@ def run_bench(knobs: list[str], size: str, out: Path, record: bool = False) -> i
         parts.append(
             ("fclib", "bench_fclib_profile.py", ["--size", size, "--out", str(out / "fclib")])
         )
-    index = [f"# demfem bench ({size})", "", "| part | wall time [s] | outputs |", "|---|---|---|"]
+    index = [
+        f"# demfem bench ({size})", "",
+        "CPU time is that of the part's process (user + system): on a machine shared with "
+        "other work it is what the wall time would be alone (the parts are single-threaded "
+        "but for numba's detection threads).", "",
+        "| part | wall time [s] | CPU time [s] | outputs |", "|---|---|---|---|",
+    ]  # fmt: skip
     started_all = time.perf_counter()
+    cpu_total = 0.0
     for name, script, arguments in parts:
         print(f"demfem bench: {name} ({script} {' '.join(arguments)}); log {out / name}.log",
               flush=True)  # fmt: skip
         started = time.perf_counter()
+        cpu_before = _children_cpu()
         log = out / f"{name}.log"  # written as the part runs: tail -f it to follow
         with log.open("w") as handle:
             process = subprocess.run(
@@ -101,6 +110,8 @@ def run_bench(knobs: list[str], size: str, out: Path, record: bool = False) -> i
                 stdout=handle, stderr=subprocess.STDOUT,
             )  # fmt: skip
         elapsed = time.perf_counter() - started
+        cpu = _children_cpu() - cpu_before
+        cpu_total += cpu
         if process.returncode != 0:
             last = (log.read_text().strip().splitlines() or ["no message"])[-1]
             raise RunError(f"bench part {name} failed (exit {process.returncode}): {last}; "
@@ -108,10 +119,16 @@ def run_bench(knobs: list[str], size: str, out: Path, record: bool = False) -> i
         outputs = sorted(
             p.name for p in (out / name).glob("*") if p.suffix in (".md", ".png", ".csv")
         )
-        index.append(f"| {name} | {elapsed:.1f} | {', '.join(outputs)} |")
-        print(f"demfem bench: {name} done in {elapsed:.1f} s", flush=True)
+        index.append(f"| {name} | {elapsed:.1f} | {cpu:.1f} | {', '.join(outputs)} |")
+        print(f"demfem bench: {name} done in {elapsed:.1f} s (CPU {cpu:.1f} s)", flush=True)
     total = time.perf_counter() - started_all
-    index += ["", f"Total: {total:.1f} s.", ""]
+    index += ["", f"Total: {total:.1f} s wall, {cpu_total:.1f} s CPU.", ""]
     (out / "index.md").write_text("\n".join(index))
-    print(f"demfem bench: all done in {total:.1f} s; {out / 'index.md'}")
+    print(f"demfem bench: all done in {total:.1f} s (CPU {cpu_total:.1f} s); {out / 'index.md'}")
     return 0
+
+
+def _children_cpu() -> float:
+    """User + system CPU time of the finished child processes so far [s]."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
