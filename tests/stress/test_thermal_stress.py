@@ -22,8 +22,9 @@ import warnings
 import numpy as np
 import pytest
 import scipy.optimize
-from mechanics_scenes import scene_of
+from mechanics_scenes import RecordingSimulation, scene_of
 
+from cases import CASES_DIR, load_case
 from dem.detection import Detector
 from dem.errors import InputError
 from dem.packing import loose_packing
@@ -322,3 +323,52 @@ def test_ten_thousand_steps_keep_the_ledger_closed_and_reach_the_steady_state(st
     np.testing.assert_allclose(scene.bodies.temperature, steady, rtol=0, atol=1e-6)
     margins(residual=ledger.residual / ledger.scale, steady_error=float(
         np.abs(scene.bodies.temperature - steady).max()))  # fmt: skip
+
+
+# ------------------------------------------------------------------ the flagship, coupled
+CONTRAST = [
+    "heat.conductance=constant", "heat.constant_conductance=1e3", "heat.wall_conductance=1e-3"
+]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("label", "overrides"),
+    [
+        ("hertz", ["heat.integrator=backward_euler"]),
+        ("contrast_1e6", [*CONTRAST, "heat.integrator=backward_euler"]),
+        ("contrast_1e6_cn", [*CONTRAST, "heat.integrator=crank_nicolson", "heat.dt=5"]),
+    ],
+)
+def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins):
+    # The committed bed, the punch at 1000 °C pressed in, 20 s of heating, radiation on;
+    # with the constant law, particle pairs conduct 1e6 times more than the walls and the
+    # punch (1e3 against 1e-3 W/K): the explicit limit falls to ~1e-5 s, so the mechanical
+    # step is 1e2 limits and heat.dt = 5 s is 1e5-1e6 of them.
+    case = load_case(
+        CASES_DIR / "punch_2d.toml",
+        ["heat.duration=20", "heat.output_interval=5", "heat.radiation=true", *overrides],
+    )
+    recorder = RecordingSimulation(case)
+    start = recorder.scene.bodies.temperature.copy()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        error = recorder.run()
+    assert error is None
+    heat = recorder.simulation.heat
+    outputs = np.array([row["temperature"] for row in recorder.simulation.heat_outputs])
+    low, high = min(float(start.min()), T0), HOT
+    worst = excursion(outputs, low, high)
+    ledger = heat.stepper.ledger
+    assert ledger.radiated > 0 and np.isfinite(outputs).all()
+    # Round-off of the largest term: 1e-9 (the contrast's fluxes H·ΔT of 1e3 W/K across
+    # nearly equal temperatures lose digits: 2.3e-10 measured, 6e-13 with the Hertz law).
+    assert abs(ledger.residual) <= 1e-9 * ledger.scale
+    warned = [str(w.message) for w in caught if "crank_nicolson" in str(w.message)]
+    if "heat.integrator=crank_nicolson" in overrides:
+        assert heat.stepper.crank_nicolson_ratio > 1 and len(warned) == 1
+    else:
+        assert worst <= 1e-9 and not warned  # backward Euler: the maximum principle
+    margins(excursion=worst, residual=ledger.residual / ledger.scale,
+            radiated=ledger.radiated, hottest=float(outputs.max()),
+            crank_nicolson_ratio=heat.stepper.crank_nicolson_ratio)  # fmt: skip
