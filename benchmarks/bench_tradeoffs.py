@@ -297,8 +297,8 @@ def knob_nsgs(size: str, repeats: int) -> Study:
         loaded = [k for k in common if ref_force[k] > 0 or force[k] > 0]
         difference = np.array([force[k] - ref_force[k] for k in loaded])
         rows.append({
-            "group": group, "setting": f"tol {tol:g}" if group == "tolerance" else f"cap {cap}",
-            "tolerance": tol, "cap": cap, "sweeps/step": phase.sweeps_per_step,
+            "group": group, "setting": setting, "tolerance": tol, "cap": cap,
+            "sweeps/step": phase.sweeps_per_step,
             "unconverged steps": phase.unconverged, "steps": phase.steps,
             "force spread (rms/max F_ref)": float(np.sqrt(np.mean(difference**2)) / scale)
             if loaded else float("nan"),
@@ -306,6 +306,7 @@ def knob_nsgs(size: str, repeats: int) -> Study:
             if loaded else float("nan"),
             "contacts not in ref": len(force) - len(common),
             "time": elapsed, "error": float(np.abs(theta - ref_theta).max()),
+            "rms Δθ": float(np.sqrt(np.mean((theta - ref_theta) ** 2))),
         })  # fmt: skip
     notes = [
         f"punch_2d from its packed state: the punching phase (its wall time is the time), "
