@@ -150,17 +150,18 @@ def energy_gain_allowed(scene, case, largest_overlap: float) -> float:
 
 
 @pytest.mark.parametrize(
-    "dt",
+    ("dt", "count"),
     [
-        pytest.param(1e-3, marks=pytest.mark.slow),
-        pytest.param(5e-3, marks=pytest.mark.slow),
-        1e-2,
+        (1e-2, 120),
+        pytest.param(1e-3, 400, marks=pytest.mark.slow),
+        pytest.param(5e-3, 400, marks=pytest.mark.slow),
+        pytest.param(1e-2, 400, marks=pytest.mark.slow),
     ],
 )
-def test_deposition_at_large_steps_settles_within_the_bound(dt, margins):
+def test_deposition_at_large_steps_settles_within_the_bound(dt, count, margins):
     # Δt = 1e-2 s: a grain falls 1 mm in its first step, 1.7 times the table's reach; the
     # step widens the skin (before the fix the bed blew up at step 2, an overlap of 0.36 mm).
-    case = small_case(f"mechanics.dt={dt}", "run.duration=0")
+    case = small_case(f"mechanics.dt={dt}", "run.duration=0", f"particles.count={count}")
     recorder = RecordingSimulation(case)
     start = mechanical_energy(recorder.scene)
     error = recorder.run()
@@ -312,6 +313,25 @@ def test_large_steps_on_the_flagship_bed_run_with_a_stronger_overlap_correction(
     error = recorder.run()
     assert error is None
     check_run(recorder, case, error, margins)
+
+
+@pytest.mark.slow
+def test_the_flagship_bed_under_sixteen_bed_weights(margins):
+    # DESIGN.md: LMGC90's runs blow up at 16 bed weights on the punch. The committed bed of
+    # 1000 grains (about 25 layers): the punch sinks, the run ends at rest or is stopped by
+    # a blow-up check with its message, never hangs and never goes silently bad.
+    probe = small_case(packed=True)
+    force = 16.0 * bed_weight(probe)
+    case = small_case("punch.drive=force", f"punch.force={force!r}", "run.duration=0.5",
+                      packed=True)  # fmt: skip
+    recorder = RecordingSimulation(case)
+    error = recorder.run()
+    assert error is None or "blow-up in punching" in str(error)
+    check_run(recorder, case, error, margins)
+    punch = recorder.scene.punch
+    assert 0.0 < punch.face_height < punch.surface_reference
+    margins(sank_diameters=(punch.surface_reference - punch.face_height)
+            / (2.0 * case.particles.radius_max))  # fmt: skip
 
 
 # ------------------------------------------------------------------ long runs
