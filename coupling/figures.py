@@ -291,11 +291,15 @@ def _fem_section(vtu: Path, scene) -> tuple[np.ndarray, np.ndarray, dict[str, np
 
 
 def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Path:
-    """FEM temperature [°C] beside the error θ_FEM − θ_DEM (coarse-grained to the nodes).
+    """The FEM temperature beside the error θ_FEM − θ_DEM (DEM coarse-grained to the nodes).
 
-    ``vtu`` holds point data ``temperature`` [K] and ``error`` (= theta − dem_theta).
+    The temperature is drawn as θ on the force-chain figure's log scale (from
+    :data:`THETA_FLOOR` to 1, the colour bar also in °C), so that the two figures read
+    alike and the decades over which heat spreads show; the error on a linear scale
+    symmetric about 0. ``vtu`` holds point data ``temperature`` [K] and ``error``.
     """
     import matplotlib.tri as mtri
+    from matplotlib.colors import LogNorm
     from matplotlib.patches import Rectangle
 
     plt = _pyplot()
@@ -304,13 +308,16 @@ def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Pat
     bottom, top = np.min(points[:, 1]), np.max(points[:, 1])
     if scene.punch is not None:
         top = max(top, scene.punch.bounds()[1][scene.dim - 1])
-    aspect = (top - bottom) / np.ptp(points[:, 0]) + 0.15
-    fig, axes = plt.subplots(1, 2, figsize=(12.0, 6.0 * aspect + 1.2), dpi=140,
+    top += 0.02 * (top - bottom)
+    aspect = (top - bottom) / np.ptp(points[:, 0])
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 5.4 * aspect + 1.5), dpi=140,
                              layout="constrained", sharey=True)  # fmt: skip
-    temperature = data["temperature"] - _CELSIUS
-    shown = axes[0].tripcolor(grid, temperature, shading="gouraud", cmap=TEMPERATURE_MAP,
-                              vmin=cold - _CELSIUS, vmax=hot - _CELSIUS)  # fmt: skip
-    fig.colorbar(shown, ax=axes[0], orientation="horizontal", label="FEM temperature T [°C]")
+    theta = np.clip((data["temperature"] - cold) / (hot - cold), THETA_FLOOR, 1.0)
+    shown = axes[0].tripcolor(grid, theta, shading="gouraud", cmap=TEMPERATURE_MAP,
+                              norm=LogNorm(THETA_FLOOR, 1.0))  # fmt: skip
+    fig.colorbar(shown, ax=axes[0], orientation="horizontal",
+                 label=f"FEM θ [1], log scale;  T = {cold - _CELSIUS:.4g} °C + "
+                 f"{hot - cold:.4g} K · θ")  # fmt: skip
     error = data["error"]
     limit = float(np.nanmax(np.abs(error))) or 1.0
     shown = axes[1].tripcolor(grid, error, shading="gouraud", cmap=ERROR_MAP, vmin=-limit,
@@ -325,7 +332,7 @@ def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Pat
             low, high = (1e3 * b[[0, scene.dim - 1]] for b in scene.punch.bounds())
             ax.add_patch(Rectangle(low, *(high - low), facecolor="none", edgecolor="black",
                                    hatch="//", linewidth=1.0, label="punch"))  # fmt: skip
-    axes[0].set_ylim(1e3 * bottom, 1e3 * (top + 0.02 * (top - bottom)))
+    axes[0].set_ylim(1e3 * bottom, 1e3 * top)
     axes[0].set_ylabel("z [mm]" if scene.dim == 3 else "y [mm]")
     fig.savefig(path)
     plt.close(fig)

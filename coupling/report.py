@@ -307,8 +307,9 @@ def _figures(run: RunData, out: Path, timings: dict) -> list[Figure]:
     started = time.perf_counter()
     fem_map = Figure(
         "fem_maps", "FEM temperature and error maps",
-        f"Left: the FEM temperature [°C] at the end of the window ({window:.4g} s), the colour "
-        f"scale from T₀ to T_hot ({span}). Right: θ_FEM − θ_DEM with the DEM θ coarse-grained "
+        f"Left: the FEM temperature at the end of the window ({window:.4g} s) as θ on the "
+        f"force-chain figure's log scale, from θ ≤ {figures.THETA_FLOOR:g} to 1 (T₀ to T_hot is "
+        f"{span}). Right: θ_FEM − θ_DEM with the DEM θ coarse-grained "
         "onto the FEM nodes (the same width as K and C), positive where the continuum is "
         "hotter. Hatched: the punch."
         + (" 3D: the vertical section through the punch axis." if state.dim == 3 else ""),
