@@ -58,6 +58,8 @@ def _particle_count(tables: dict) -> object:
     if particles["initial"] == "lattice":
         return _lattice(tables).count
     if particles["initial"] == "list":
+        if not particles["positions"]:
+            raise InputError("particles.positions", [], "required when particles.initial = 'list'")
         return len(particles["positions"])
     return MISSING
 
@@ -389,6 +391,23 @@ def _cross_checks(resolved: dict, dim: int) -> None:
         )
     if particles["initial"] == "packed" and not particles["packed_state"]:
         raise InputError("particles.packed_state", "", "required when particles.initial = 'packed'")
+    if particles["initial"] in ("lattice", "list") and (
+        particles["positions"] or particles["initial"] == "lattice"
+    ):
+        # Count and radii follow from the lattice or the list; a file giving them (a
+        # resolved case.toml does) must agree, or it describes another scene.
+        for name, derive in (
+            ("count", _particle_count),
+            ("radius_min", _particle_radius(min)),
+            ("radius_max", _particle_radius(max)),
+        ):
+            value = derive(resolved)
+            if value is not MISSING and not math.isclose(particles[name], value, rel_tol=1e-9):
+                raise InputError(
+                    f"particles.{name}", particles[name],
+                    f"follows from the {particles['initial']} when particles.initial ="
+                    f" '{particles['initial']}' (here {value:.6g}); leave it out",
+                )  # fmt: skip
     if particles["initial"] == "list":
         count = len(particles["positions"])
         if count == 0:

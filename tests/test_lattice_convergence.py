@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from cases import CASES_DIR, load_case
-from coupling.homogenise import homogenise, virtual_conductivity
+from coupling.homogenise import boundary_conductance, homogenise, virtual_conductivity
 from coupling.lattice import compare_lattice, lattice_continuum, lattice_width
 from dem.build import build_scene
 from dem.contacts import SPHERE_SPHERE
@@ -44,6 +44,8 @@ def test_square_lattice_homogenises_to_h_identity_and_the_dem_experiment_agrees(
     np.testing.assert_allclose(k, np.broadcast_to(h * np.eye(2), k.shape), atol=1e-12 * h)
     c = fields.capacity[interior] * (width / (2 * geometry.spacing)) ** 2
     np.testing.assert_allclose(c, case.lattice.capacity, rtol=1e-12)
+    # The walls' H_w = 2K makes them perfect: 1/h_w = A_w/ΣH_w − δ/K = d/(2H) − (d/2)/H = 0.
+    assert boundary_conductance(scene, conductance, "left", h).perfect
     # K_DEM / K_affine = 1: the steady profile of a square lattice is exactly linear.
     assert virtual_conductivity(scene, conductance) / h == pytest.approx(1.0, rel=1e-9)
 
