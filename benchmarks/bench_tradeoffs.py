@@ -332,19 +332,25 @@ def naive_missing(bodies, walls, table, alert: float) -> int:
     """Pairs (sphere–sphere and sphere–wall) with a gap ≤ ``alert`` by brute force, O(N²),
     that the candidate table lacks."""
     x, r = bodies.position, bodies.radius
-    rows = set(map(tuple, table.keys()[: table.count]))
-    missing = 0
-    for start in range(0, x.shape[0], 512):
+    n = x.shape[0]
+    keys = table.keys()[: table.count]
+    pairs = keys[:, 0] == SPHERE_SPHERE
+    walls_rows = keys[:, 0] == SPHERE_WALL
+    held_pairs = keys[pairs, 1] * n + keys[pairs, 2]
+    held_walls = keys[walls_rows, 1] * walls.count + keys[walls_rows, 2]
+    found = []
+    for start in range(0, n, 512):
         d = np.linalg.norm(x[start : start + 512, None, :] - x[None, :, :], axis=2)
         gap = d - r[start : start + 512, None] - r[None, :]
         i, j = np.nonzero(gap <= alert)
         i += start
-        for a, b in zip(i[i < j], j[i < j], strict=True):
-            missing += (SPHERE_SPHERE, a, b) not in rows
+        found.append(i[i < j] * n + j[i < j])
+    found = np.concatenate(found)
     wall_gap = x @ walls.normal.T - walls.offset - r[:, None]
-    for a, w in zip(*np.nonzero(wall_gap <= alert), strict=True):
-        missing += (SPHERE_WALL, a, w) not in rows
-    return missing
+    a, w = np.nonzero(wall_gap <= alert)
+    return int(np.count_nonzero(~np.isin(found, held_pairs))) + int(
+        np.count_nonzero(~np.isin(a * walls.count + w, held_walls))
+    )
 
 
 def knob_detection(size: str, repeats: int) -> Study:

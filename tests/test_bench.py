@@ -78,3 +78,21 @@ def test_pareto_front_against_brute_force():
                 and (times[j] < times[k] or errors[j] < errors[k]) for j in range(12)
             ))  # fmt: skip
         assert pareto_front(times, errors).tolist() == naive
+
+
+def test_naive_miss_counter_sees_a_missing_pair():
+    """The detection study's brute-force check counts a pair the table lost (and none else)."""
+    import copy
+
+    from bench_scaling import dense_scene
+    from bench_tradeoffs import naive_missing
+
+    from dem.detection import Detector
+
+    scene = dense_scene(2, 300)
+    table = Detector(2, scene.box, 1e-4, 5e-4).update(scene.bodies, scene.walls, None)
+    assert naive_missing(scene.bodies, scene.walls, table, 1e-4) == 0
+    broken = copy.deepcopy(table)
+    rows = np.flatnonzero((broken.kind[: broken.count] == 0) & (broken.gap[: broken.count] <= 1e-4))
+    broken.antagonist[rows[0]] = broken.candidate[rows[0]]  # that pair is gone from the table
+    assert naive_missing(scene.bodies, scene.walls, broken, 1e-4) == 1
