@@ -257,7 +257,7 @@ def force_chain_figure(scene, dt: float, cold: float, hot: float, path: Path) ->
     mappable = plt.cm.ScalarMappable(LogNorm(THETA_FLOOR, 1.0), TEMPERATURE_MAP)
     bar = fig.colorbar(mappable, ax=ax, shrink=0.8, pad=0.02)
     bar.set_label(
-        f"θ = (T − T₀)/(T_punch − T₀) [1], log scale;  T = {cold - _CELSIUS:.4g} °C + "
+        f"θ = (T − T₀)/(T_hot − T₀) [1], log scale;  T = {cold - _CELSIUS:.4g} °C + "
         f"{hot - cold:.4g} K · θ"
     )
     fig.savefig(path)
@@ -362,7 +362,7 @@ def probe_history_figure(
     dem, fem : (n_times, n_probes) θ [1]; ``fem`` None when the run holds no FEM probes
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8.0, 4.8), dpi=140, layout="constrained")
+    fig, ax = plt.subplots(figsize=(9.5, 4.8), dpi=140, layout="constrained")
     for k, name in enumerate(names):
         (line,) = ax.plot(times, dem[:, k], "-o", markersize=3, label=f"{name} DEM")
         if fem is not None:
@@ -371,9 +371,9 @@ def probe_history_figure(
     ax.set_yscale("symlog", linthresh=1e-6)
     ax.axhline(0.0, color="gray", linewidth=0.8)
     ax.set_xlabel("heating time t [s]")
-    ax.set_ylabel("θ = (T − T₀)/(T_punch − T₀)  [1]")
+    ax.set_ylabel("θ = (T − T₀)/(T_hot − T₀)  [1]")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize="small", ncols=2 if fem is not None else 1)
+    ax.legend(fontsize="small", loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
