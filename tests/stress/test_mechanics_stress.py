@@ -199,7 +199,8 @@ def test_high_friction_on_the_flagship_bed_under_the_punch(margins):
 
 
 @pytest.mark.parametrize(
-    "weights", [pytest.param(100.0, id="100W"), pytest.param(1000.0, marks=pytest.mark.slow)]
+    "weights",
+    [pytest.param(100.0, id="100W"), pytest.param(1000.0, marks=pytest.mark.slow, id="1000W")],
 )
 def test_a_punch_forced_beyond_the_bearing_capacity_runs_to_the_floor(weights, margins):
     # F = 100 bed weights, far beyond the bearing capacity (DESIGN.md: 0.3-0.5): the punch
