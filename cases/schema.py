@@ -239,7 +239,8 @@ class LatticeSpec:
     )  # fmt: skip
     rows: int = key(
         0, check=nonnegative,
-        doc="sites along y (and z in 3D); 0: as many as fit in the box",
+        doc="sites along y (and z in 3D); 0: as many as fit in the box. Triangular: the even"
+        " columns' count; the odd ones hold one more, centred on the mirror lines y = 0, rows·d",
     )  # fmt: skip
     conductivity: float = key(
         1.0e-3, unit="W/K (2D), W/(m·K) (3D)", check=positive,
@@ -249,7 +250,7 @@ class LatticeSpec:
     capacity: float = key(
         2.0e4, unit="J/(K·m²) (2D), J/(K·m³) (3D)", check=positive,
         doc="C of the lattice, held fixed under refinement: each particle's m·c_p is C times"
-        " its lattice cell (d², √3/2·d², d³); its mass stays the material's",
+        " its lattice cell (d², √3/2·d², d³; half on the mirror lines); its mass stays the material's",
     )  # fmt: skip
 
 

@@ -24,9 +24,11 @@ Over the interior band (the cells holding no wall half-cell, all cells across th
 
     D = K_xx / C = Σ_band H l_x² / Σ_band m c_p,
 
-exact for the sample (its top and bottom sites, which lack some neighbours, included: they
-are in the DEM too), and the FEM takes C = Σ_band m c_p / (band width × box section) and
-K = D·C, isotropic (the continuum's solution is one-dimensional: only K_xx enters). The
+exact for the lattice (the triangular lattice's mirror sites on the bottom and top walls
+carry half capacity, :meth:`dem.packing.LatticeGeometry.capacity_weights`, and its
+mirror-symmetric sample has the infinite lattice's D), and the FEM takes
+C = Σ_band m c_p / (band length × sample section) and K = D·C, isotropic (the slab's
+solution is one-dimensional: only K_xx enters). The
 walls are perfectly conducting in both models: a lattice case's H_w is 2K·d^(dim−2), for
 which :func:`coupling.homogenise.boundary_conductance` gives 1/h_w = 0.
 """
@@ -91,7 +93,7 @@ def lattice_continuum(scene, conductance: np.ndarray, geometry: LatticeGeometry)
     volume = width**scene.dim
     link_sum = float(fields.conductivity[band][..., 0, 0].sum()) * volume  # Σ H l_x² [W·m²/K]
     heat_capacity = float(fields.capacity[band].sum()) * volume  # Σ m c_p [J/K]
-    section = float(np.prod(scene.box[1:]))
+    section = geometry.section
     # The band holds 2 columns a cell: its length along x is 2 pitches a cell.
     capacity = heat_capacity / (band.size * 2.0 * geometry.pitch * section)
     diffusivity = link_sum / heat_capacity

@@ -4,7 +4,8 @@
 Particles come from a seeded loose packing (``particles.initial = "loose"``), a packed
 state file (``"packed"``), a Bravais lattice (``"lattice"``, :func:`dem.packing.lattice_geometry`:
 each particle's heat capacity set to ``lattice.capacity`` times its lattice cell, so C is
-held fixed under refinement) or the positions and radii listed in the case (``"list"``);
+held fixed under refinement; the triangular lattice's mirror sites, centred on the bottom
+and top walls, half) or the positions and radii listed in the case (``"list"``);
 either way the starting state is checked: every value finite, every particle inside the
 box, no overlap beyond ``particles.overlap_tolerance``, the punch inside the box and clear
 of the particles. A lattice or listed start, which no deposition precedes, gets its
@@ -162,7 +163,10 @@ def build_scene(case: Case) -> Scene:
         time=time,
         step=step,
     )
-    check_start(scene, particles.overlap_tolerance * particles.radius_min)
+    tolerance = particles.overlap_tolerance * particles.radius_min
+    # A triangular lattice's mirror sites have their centres on the bottom and top walls.
+    mirror = particles.initial == "lattice" and case.lattice.kind == "triangular"
+    check_start(scene, tolerance, protrusion=particles.radius_max + tolerance if mirror else None)
     if particles.initial in ("lattice", "list"):
         from dem.detection import Detector
 
@@ -242,14 +246,18 @@ def surface_under(scene: Scene, shape: int, centre: np.ndarray, half: np.ndarray
     return float(np.max(bodies.position[under, -1] + bodies.radius[under]))
 
 
-def check_start(scene: Scene, overlap_tolerance: float) -> None:
+def check_start(scene: Scene, overlap_tolerance: float, protrusion: float | None = None) -> None:
     """Reject a starting state with non-finite values, particles outside the box or overlaps.
 
     Parameters
     ----------
     scene : the scene to check
-    overlap_tolerance : largest accepted overlap (and protrusion through a wall) [m]
+    overlap_tolerance : largest accepted overlap between particles [m]
+    protrusion : largest accepted protrusion through a wall [m] (default
+        ``overlap_tolerance``; a lattice's mirror sites sit on their wall, one radius out)
     """
+    if protrusion is None:
+        protrusion = overlap_tolerance
     bodies = scene.bodies
     for name in ("position", "velocity", "spin", "radius", "temperature"):
         values = getattr(bodies, name)
@@ -264,9 +272,7 @@ def check_start(scene: Scene, overlap_tolerance: float) -> None:
 
     low = bodies.position - bodies.radius[:, None]
     high = bodies.position + bodies.radius[:, None]
-    outside = np.flatnonzero(
-        ((low < -overlap_tolerance) | (high > scene.box + overlap_tolerance)).any(axis=1)
-    )
+    outside = np.flatnonzero(((low < -protrusion) | (high > scene.box + protrusion)).any(axis=1))
     if outside.size:
         k = int(outside[0])
         raise InputError(

@@ -102,15 +102,19 @@ class LatticeGeometry:
 
     Heat is meant to flow along x: the first and last sites along x touch the left and
     right walls. Square (2D) and simple cubic (3D): sites at d/2 + k d along every axis.
-    Triangular (2D): columns along y at x = d/2 + k a, a = (√3/2) d, the odd columns
-    shifted by d/2 along y, so every site has its six neighbours at distance d and every
-    site of the first and last column touches its wall.
+    Triangular (2D): columns along y at x = d/2 + k a, a = (√3/2) d; the even columns hold
+    ``rows`` sites at y = d/2 + j d, the odd ones ``rows`` + 1 at y = j d, so that the lines
+    y = 0 and y = rows·d are mirror lines of the lattice: the odd columns' end sites sit on
+    them (their centres on the bottom and top walls, half the sphere beyond) and stand for
+    half a site (:meth:`capacity_weights`). Every site has its six neighbours at distance
+    d, or its mirror images'; every site of the first and last column touches its wall.
 
     Attributes
     ----------
     kind : "square", "triangular" or "cubic"
     spacing : d, the distance between neighbouring centres [m]; radius d/2
-    sites : sites per axis (columns along x, rows along y [and z])
+    sites : sites per axis (columns along x, rows along y [and z]; the triangular lattice's
+        odd columns hold rows + 1)
     pitch : distance between neighbouring columns along x [m] (d, or a = √3/2·d)
     cell : the lattice's volume per site [m² in 2D, m³ in 3D]: d², √3/2·d², d³
     """
@@ -123,11 +127,19 @@ class LatticeGeometry:
 
     @property
     def count(self) -> int:
+        if self.kind == "triangular":  # the odd columns hold one site more
+            return int(np.prod(self.sites)) + self.sites[0] // 2
         return int(np.prod(self.sites))
 
     @property
     def radius(self) -> float:
         return 0.5 * self.spacing
+
+    @property
+    def section(self) -> float:
+        """The sample's extent across the flow [m in 2D, m² in 3D]: rows·d per axis (the
+        triangular lattice's between its mirror lines)."""
+        return float(np.prod([n * self.spacing for n in self.sites[1:]]))
 
     def conductances(self, conductivity: float) -> tuple[float, float]:
         """(H, H_w) [W/K] giving the lattice the affine conductivity ``conductivity``
@@ -144,19 +156,23 @@ class LatticeGeometry:
 
     def capacity_weights(self) -> np.ndarray:
         """(count,) fraction of the lattice cell's capacity each site carries, in the order
-        of :meth:`positions`: 1, except at the triangular lattice's lateral edges, where
-        the bottom site of each even column and the top site of each odd one lack half
-        their neighbours along the flow (one instead of two in each adjacent column) and
-        carry ½. Every site then has the interior's ratio of conductance along x to
-        capacity, so the slab's solution T(x, t) satisfies every site's equation to O(d²)
-        (with full capacities these sites lag, and the lag spreads from the edges over the
-        diffusion length: an O(d) error, measured in docs/validation.md)."""
+        of :meth:`positions`: 1, except the triangular lattice's sites on its mirror lines
+        (the odd columns' end sites, on the bottom and top walls), which carry ½: they
+        have half their neighbours, and stand for half a site of the lattice folded about
+        the line. Every site then has the infinite lattice's ratio of conductance along x
+        to capacity, and the sample's affine K_xx = Σ H l_x² / (L × rows·d) is √3·H
+        exactly, so the slab's solution T(x, t) satisfies every site's equation to O(d²).
+        (Free edges with whole sites instead lack neighbours along the flow and lag: an
+        O(d) error spreading from the edges over the diffusion length, docs/validation.md.)"""
         weights = np.ones(self.count)
         if self.kind == "triangular":
             columns, rows = self.sites
-            index = np.arange(self.count).reshape(columns, rows)
-            weights[index[0::2, 0]] = 0.5
-            weights[index[1::2, rows - 1]] = 0.5
+            start = 0
+            for k in range(columns):
+                size = rows + (k % 2)
+                if k % 2:
+                    weights[[start, start + size - 1]] = 0.5
+                start += size
         return weights
 
     def positions(self) -> np.ndarray:
@@ -166,9 +182,9 @@ class LatticeGeometry:
             columns, rows = self.sites
             x = 0.5 * d + self.pitch * np.arange(columns)
             points = [
-                [x[k], (0.5 + 0.5 * (k % 2)) * d + d * j]
+                [x[k], (0.5 * d + d * j) if k % 2 == 0 else d * j]
                 for k in range(columns)
-                for j in range(rows)
+                for j in range(rows + (k % 2))
             ]
             return np.array(points, dtype=np.float64)
         axes = [0.5 * d + d * np.arange(n) for n in self.sites]
@@ -203,8 +219,8 @@ def lattice_geometry(kind: str, columns: int, rows: int, box: np.ndarray) -> Lat
         pitch = np.sqrt(3.0) / 2.0
         spacing = box[0] / (1.0 + (columns - 1) * pitch)
         pitch *= spacing
-        # Odd columns are shifted by d/2: a column of m sites needs (m + 1/2) d.
-        fit = [int(np.floor(box[1] / spacing - 0.5 + 1e-9))]
+        # Between the mirror lines y = 0 and y = m·d.
+        fit = [int(np.floor(box[1] / spacing + 1e-9))]
         cell = np.sqrt(3.0) / 2.0 * spacing**2
     else:
         spacing = box[0] / columns

@@ -68,35 +68,37 @@ def test_simple_cubic_lattice_homogenises_to_h_over_d_identity():
 def test_triangular_lattice_homogenises_to_root_three_h_and_the_dem_experiment_agrees():
     case, scene, conductance, geometry = lattice_scene("lattice_2d", "triangular", 24)
     h = conductance[scene.candidates.kind == SPHERE_SPHERE].max()
+    assert h == pytest.approx(case.lattice.conductivity / math.sqrt(3.0), rel=1e-15)
     d, a = geometry.spacing, geometry.pitch
     m = geometry.sites[1]
     width = lattice_width(geometry)
     fields = homogenise(scene, conductance, np.zeros(scene.bodies.count), width)
     # Cells two columns wide hold whole columns; over the full height of the band of
-    # interior cells the sums are counted by hand: per two columns, 2(m−1) contacts along
-    # y (l = d) and 2(2m−1) diagonal ones (l = (a, ±d/2)), over an area 2a·(m + ½)d.
-    # Hence K_xx = √3H(2m−1)/(2m+1), K_yy = √3H(m − 5/6)/(m + ½), K_xy = 0 (the diagonals'
-    # signs alternate column to column): √3·H·I as m grows, the top and bottom sites
-    # lacking some neighbours.
+    # interior cells the sums are counted by hand. Per two columns: 4m diagonal contacts
+    # (l = (±a, ±d/2)) and 2m − 1 along y (l = (0, d)), over the area 2a·m d between the
+    # mirror lines. Hence K_xx = 4m H a² / (2a m d) = 2Ha/d = √3·H exactly, K_xy = 0 (the
+    # diagonals' signs cancel in pairs) and K_yy = (2m − 1 + m) H d² / (√3 m d²) =
+    # √3·H·(1 − 1/(3m)): the two contacts crossing the mirror lines are not in the sample,
+    # a deficit that does not touch the flow along x.
     band = slice(1, (geometry.sites[0] - 2) // 2 + 1)
     cells = fields.conductivity[band].shape[0]
     total = fields.conductivity[band].sum(axis=(0, 1)) * width**2
-    k = total / (cells * 2 * a * (m + 0.5) * d)
+    k = total / (cells * 2 * a * m * d)
     root3 = math.sqrt(3.0)
-    assert k[0, 0] == pytest.approx(root3 * h * (2 * m - 1) / (2 * m + 1), rel=1e-12)
-    assert k[1, 1] == pytest.approx(root3 * h * (m - 5 / 6) / (m + 0.5), rel=1e-12)
+    assert k[0, 0] == pytest.approx(root3 * h, rel=1e-12)
     assert abs(k[0, 1]) <= 1e-12 * h
-    assert k[0, 0] == pytest.approx(root3 * h, rel=1.0 / m)  # the edge deficit, 1/(m + ½)
-    # The D = K/C the comparison uses is the infinite lattice's √3H / (C_site/((√3/2)d²)),
-    # exactly: the edge sites carry half capacity (dem.packing.capacity_weights).
+    assert k[1, 1] == pytest.approx(root3 * h * (1.0 - 1.0 / (3 * m)), rel=1e-12)
+    # C and D of the comparison: the case's, exactly (the mirror sites carry half capacity).
     continuum = lattice_continuum(scene, conductance, geometry)
-    assert continuum["diffusivity"] == pytest.approx(
-        case.lattice.conductivity / case.lattice.capacity, rel=1e-12
-    )
-    # K_DEM/K_affine = 1 against the sample's own affine K_xx: the steady profile is linear
-    # away from the hot and cold walls' corner sites, which lack a neighbour (measured:
-    # 1 + 7.6e-5, 1 − 2.5e-5, 1 − 2.5e-6 at 12, 24, 48 columns); 1e-3 bounds it.
-    assert virtual_conductivity(scene, conductance) / k[0, 0] == pytest.approx(1.0, rel=1e-3)
+    assert continuum["capacity"] == pytest.approx(case.lattice.capacity, rel=1e-12)
+    assert continuum["conductivity"] == pytest.approx(case.lattice.conductivity, rel=1e-12)
+    # K_DEM/K_affine = 1. virtual_conductivity takes the section as the centres' span plus
+    # a diameter, (m + 1) d; the mirror sample's is m d, hence the factor. The steady
+    # profile is linear but near the cold wall's corners, where an even number of columns
+    # ends on an odd column and its half sites touch the wall with a whole H_w (measured:
+    # 1 − 4.1e-5, 1 − 1.8e-5, 1 − 2.1e-6 at 12, 24, 48 columns); 1e-4 bounds it.
+    measured = virtual_conductivity(scene, conductance) * (m + 1) / m
+    assert measured / k[0, 0] == pytest.approx(1.0, rel=1e-4)
 
 
 def lattice_errors(name: str, kind: str, levels: list[int]) -> dict[str, np.ndarray]:
@@ -109,13 +111,9 @@ def lattice_errors(name: str, kind: str, levels: list[int]) -> dict[str, np.ndar
         result = compare_lattice(case)
         assert result.metrics["lattice"]["dimensionless_time"] == pytest.approx(0.02, rel=1e-9)
         error = np.abs(result.fem_theta[-1] - result.dem_theta[-1])
-        position = build_scene(case).bodies.position
-        # Beyond L/4 of the hot wall's bottom corner (where a triangular lattice's corner
-        # site lacks a neighbour, an O(d) local error, see docs/validation.md).
-        far = np.hypot(position[:, 0], position[:, 1]) > 0.25 * case.box.size[0]
-        rows.append((result.metrics["final"]["relative_l2"], error.max(), error[far].max()))
+        rows.append((result.metrics["final"]["relative_l2"], error.max()))
     values = np.array(rows)
-    return {"relative_l2": values[:, 0], "max": values[:, 1], "max_far": values[:, 2]}
+    return {"relative_l2": values[:, 0], "max": values[:, 1]}
 
 
 def fitted_order(levels: list[int], errors: np.ndarray) -> float:
@@ -136,10 +134,8 @@ def _check_orders(name, kind, levels):
     # the P2 FEM on L/128 and the shared Crank–Nicolson steps leave errors far below the
     # finest lattice's).
     assert fitted_order(levels, errors["relative_l2"]) >= 1.7, errors
-    assert fitted_order(levels, errors["max_far"]) >= 1.7, errors
-    if kind != "triangular":
-        assert fitted_order(levels, errors["max"]) >= 1.7, errors
-    assert np.all(np.diff(errors["relative_l2"]) < 0)
+    assert fitted_order(levels, errors["max"]) >= 1.7, errors
+    assert np.all(np.diff(errors["relative_l2"]) < 0) and np.all(np.diff(errors["max"]) < 0)
     return errors
 
 
