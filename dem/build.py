@@ -5,7 +5,7 @@ Particles come from a seeded loose packing (``particles.initial = "loose"``), a 
 state file (``"packed"``), a Bravais lattice (``"lattice"``, :func:`dem.packing.lattice_geometry`:
 each particle's heat capacity set to ``lattice.capacity`` times its lattice cell, so C is
 held fixed under refinement; the triangular lattice's mirror sites, centred on the bottom
-and top walls, half) or the positions and radii listed in the case (``"list"``);
+wall and on y = rows·d, half) or the positions and radii listed in the case (``"list"``);
 either way the starting state is checked: every value finite, every particle inside the
 box, no overlap beyond ``particles.overlap_tolerance``, the punch inside the box and clear
 of the particles. A lattice or listed start, which no deposition precedes, gets its
@@ -164,7 +164,7 @@ def build_scene(case: Case) -> Scene:
         step=step,
     )
     tolerance = particles.overlap_tolerance * particles.radius_min
-    # A triangular lattice's mirror sites have their centres on the bottom and top walls.
+    # A triangular lattice's mirror sites have their centres on the bottom (and top) wall.
     mirror = particles.initial == "lattice" and case.lattice.kind == "triangular"
     check_start(scene, tolerance, protrusion=particles.radius_max + tolerance if mirror else None)
     if particles.initial in ("lattice", "list"):

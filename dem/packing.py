@@ -105,9 +105,10 @@ class LatticeGeometry:
     Triangular (2D): columns along y at x = d/2 + k a, a = (√3/2) d; the even columns hold
     ``rows`` sites at y = d/2 + j d, the odd ones ``rows`` + 1 at y = j d, so that the lines
     y = 0 and y = rows·d are mirror lines of the lattice: the odd columns' end sites sit on
-    them (their centres on the bottom and top walls, half the sphere beyond) and stand for
-    half a site (:meth:`capacity_weights`). Every site has its six neighbours at distance
-    d, or its mirror images'; every site of the first and last column touches its wall.
+    them (centred on the bottom wall, half the sphere beyond it, and on the top wall when the
+    box is rows·d high) and stand for half a site (:meth:`capacity_weights`). Every site
+    has its six neighbours at distance d, or their mirror images; every site of the first
+    and last column touches its wall.
 
     Attributes
     ----------
@@ -157,7 +158,7 @@ class LatticeGeometry:
     def capacity_weights(self) -> np.ndarray:
         """(count,) fraction of the lattice cell's capacity each site carries, in the order
         of :meth:`positions`: 1, except the triangular lattice's sites on its mirror lines
-        (the odd columns' end sites, on the bottom and top walls), which carry ½: they
+        (the odd columns' end sites, at y = 0 and y = rows·d), which carry ½: they
         have half their neighbours, and stand for half a site of the lattice folded about
         the line. Every site then has the infinite lattice's ratio of conductance along x
         to capacity, and the sample's affine K_xx = Σ H l_x² / (L × rows·d) is √3·H
