@@ -215,6 +215,11 @@ class ParticlesSpec:
     packed_state: str = key(
         "", doc="state file (path relative to the case file) read when initial = 'packed'"
     )
+    rotation: bool = key(
+        True,
+        doc="false locks the particles' rotation (their inertia made 10³⁰ times a sphere's:"
+        " no torque turns them), the sliding block of the incline test",
+    )
     lattice_margin: float = key(
         0.05, unit="-", check=nonnegative,
         doc="spacing of the loose lattice beyond the largest diameter, as a fraction of 2·R_max",

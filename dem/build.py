@@ -11,6 +11,8 @@ box, no overlap beyond ``particles.overlap_tolerance``, the punch inside the box
 of the particles. A lattice or listed start, which no deposition precedes, gets its
 candidate table now, so that a heat-only run conducts from its first step.
 
+``particles.rotation = false`` locks the rotations (inertia × :data:`LOCKED_INERTIA`).
+
 Walls: every wall at ``box.temperature``, those named in ``box.hot_walls`` at
 ``box.hot_temperature``. Gravity: ``mechanics.gravity`` along −e_vertical, tilted by
 ``mechanics.incline_degrees`` towards +x (the floor is then an incline).
@@ -39,6 +41,9 @@ from dem.obstacles import (
 )
 from dem.packing import lattice_geometry, loose_packing
 from dem.scene import Scene
+
+#: Factor on the inertia of particles whose rotation is locked (``particles.rotation = false``).
+LOCKED_INERTIA = 1.0e30
 
 __all__ = [
     "build_materials",
@@ -150,6 +155,9 @@ def build_scene(case: Case) -> Scene:
         bodies = Bodies.from_spheres(position, radius, material, materials, particles.temperature)
         time, step, candidates = 0.0, 0, None
 
+    if not particles.rotation:
+        # Locked: the contact impulses' torque changes the spin by 1e-30 of a sphere's.
+        bodies.inertia *= LOCKED_INERTIA
     scene = Scene(
         dim=dim,
         box=box,

@@ -141,28 +141,37 @@ def test_lumped_cooling_decays_exponentially_with_h_of_the_correlation():
     assert -1.0 / slope == pytest.approx(tau, rel=2e-2)
 
 
-def test_inclined_plane_slides_at_the_coulomb_rate_above_seven_halves_mu():
+def test_inclined_plane_slides_at_the_coulomb_rate_above_tan_alpha_equal_mu():
     simulation = mechanics("inclined_plane")
     case = simulation.case
     alpha = math.radians(case.mechanics.incline_degrees)
     mu = case.contact_laws.friction
-    assert math.tan(alpha) > 3.5 * mu
-    velocity = simulation.scene.bodies.velocity[0]
+    assert math.tan(alpha) > mu and not case.particles.rotation
+    bodies = simulation.scene.bodies
     # Constant acceleration: the discrete velocity is exact up to the solver's 1e-10.
-    assert velocity[0] / simulation.scene.time == pytest.approx(
+    assert bodies.velocity[0, 0] / simulation.scene.time == pytest.approx(
         G * (math.sin(alpha) - mu * math.cos(alpha)), rel=1e-8
     )
-    assert abs(velocity[1]) <= 1e-9 * abs(velocity[0])  # it stays on the plane
+    assert abs(bodies.velocity[0, 1]) <= 1e-9 * abs(bodies.velocity[0, 0])  # on the plane
+    assert abs(bodies.spin[0, 0]) < 1e-20  # locked: the friction's torque turns it by ~1e-28
 
 
-def test_inclined_plane_rolls_without_slipping_below_seven_halves_mu():
+def test_inclined_plane_sticks_below_tan_alpha_equal_mu():
+    simulation = mechanics("inclined_plane", "mechanics.incline_degrees=16.0")
+    assert math.tan(math.radians(16.0)) < simulation.case.contact_laws.friction
+    # Friction holds it: no velocity beyond the solver's tolerance (1e-10 of g·Δt).
+    assert np.abs(simulation.scene.bodies.velocity).max() < 1e-10 * G * 1e-3
+
+
+def test_inclined_plane_rolls_without_slipping_when_free_to_turn():
     simulation = mechanics(
-        "inclined_plane", "mechanics.incline_degrees=20.0", "contact_laws.friction=0.3"
+        "inclined_plane", "particles.rotation=true", "mechanics.incline_degrees=20.0"
     )
     alpha = math.radians(20.0)
+    assert math.tan(alpha) < 3.5 * simulation.case.contact_laws.friction
     bodies = simulation.scene.bodies
-    # A free sphere does not stick below tan α = μ (that needs its rotation locked): it
-    # rolls, a = 5/7 g sin α, with v = ω R (solver tolerance 1e-10).
+    # A free sphere does not stick (that needs its rotation locked): it rolls,
+    # a = 5/7 g sin α, with v = ω R (solver tolerance 1e-10).
     assert bodies.velocity[0, 0] / simulation.scene.time == pytest.approx(
         5.0 / 7.0 * G * math.sin(alpha), rel=1e-8
     )
