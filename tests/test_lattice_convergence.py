@@ -151,3 +151,31 @@ def test_lattice_dem_fem_difference_falls_at_second_order(name, kind, levels):
 def test_lattice_dem_fem_difference_falls_at_second_order_on_finer_lattices(name, kind, levels):
     errors = _check_orders(name, kind, levels)
     print(kind, levels, {key: value.tolist() for key, value in errors.items()})
+
+
+@pytest.mark.parametrize("name", ["lattice_2d", "lattice_3d"])
+def test_compare_lattice_writes_metrics_within_the_case_tolerances(name, tmp_path):
+    import json
+
+    from cases import case_path
+    from dem.rundir import RunDirectory
+
+    path = case_path(name)
+    case = load_case(path, load_case(path).case.smoke)
+    run_dir = RunDirectory(tmp_path / name, case)
+    try:
+        result = compare_lattice(case, run_dir)
+    finally:
+        run_dir.close()
+    metrics = json.loads((tmp_path / name / "metrics.json").read_text())
+    final = metrics["final"]
+    assert all(math.isfinite(final[k]) for k in ("relative_l2", "relative_linf", "mean_absolute"))
+    # θ of a heating from 0 towards 1 stays in [0, 1] (the DEM network's maximum principle;
+    # P2's over- and undershoots: −3e-13 measured): the issue's bounds [−0.01, 1.01].
+    for theta in (result.dem_theta, result.fem_theta):
+        assert theta.min() >= -0.01 and theta.max() <= 1.01
+    # The case's own tolerances (its [compare] section) hold at the smoke size.
+    assert final["relative_l2"] <= case.compare.relative_l2
+    assert final["relative_linf"] <= case.compare.relative_linf
+    assert final["mean_absolute"] <= case.compare.mean_absolute
+    assert metrics["boundaries"]["left"]["contacts"] > 0
