@@ -375,7 +375,7 @@ def knob_detection(size: str, repeats: int) -> Study:
             simulation = Simulation(case, build_scene(case))
             detector = simulation.detector
             original = detector.update
-            spent = [0.0]
+            spent = [0.0, 0.0]  # detection, brute-force check [s]
 
             def update(bodies, walls, *rest, original=original, spent=spent,
                        check=repeat == 0, detector=detector, **options):  # fmt: skip
@@ -384,14 +384,16 @@ def knob_detection(size: str, repeats: int) -> Study:
                 table = original(bodies, walls, *rest, **options)
                 spent[0] += time.perf_counter() - started
                 if check:  # once, untimed: every step against brute force
+                    started = time.perf_counter()
                     missed += naive_missing(bodies, walls, table, detector.alert_distance)
+                    spent[1] += time.perf_counter() - started
                 return table
 
             detector.update = update
             simulation.run()
             phase = simulation.phases[-1]
             detect_times.append(spent[0] / phase.steps)
-            totals.append(phase.wall_time / phase.steps)
+            totals.append((phase.wall_time - spent[1]) / phase.steps)
             steps = phase.steps
             min_gap = min(min_gap, simulation.last_report.min_gap)
         rows.append({
@@ -405,7 +407,8 @@ def knob_detection(size: str, repeats: int) -> Study:
         })  # fmt: skip
     notes = [
         "punch_2d from its packed state, heat off, the punching phase. Time: the detection "
-        "calls of the whole phase (median over repeats); `step [ms]` is the whole NSCD step.",
+        "calls of the whole phase (median over repeats); `step [ms]` is the whole NSCD step "
+        "(the brute-force check's time taken out).",
         "Missed contacts: at every step of the first repeat, sphere–sphere and sphere–wall "
         "pairs with a gap ≤ alert distance by brute force O(N²) that the candidate table "
         "lacked, summed over the steps (the Verlet rule — rebuild when something moved "
