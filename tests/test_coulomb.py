@@ -89,7 +89,7 @@ def scan_error(tau: np.ndarray, mu: float) -> float:
 def brute_force_distance(tau: np.ndarray, mu: float) -> float:
     """min over the cone of ‖τ − s‖, by scanning its generatrices (the naive twin).
 
-    On the generatrix g(θ) (unit vector), min_t≥0 ‖τ − t g‖² = ‖τ‖² − max(0, τ·g)². In
+    On the generatrix g(θ) (unit vector), min_t≥0 ‖τ − t g‖ = ‖τ − max(0, τ·g) g‖. In
     2D there are two generatrices (exact); in 3D θ is scanned on ``SCAN`` points, θ* at
     most π/SCAN from one of them, where τ·g is smaller than at θ* by at most
     μ‖τ_t‖(π/SCAN)²/(2√(1 + μ²)): the squared distance is overestimated by at most
@@ -106,7 +106,10 @@ def brute_force_distance(tau: np.ndarray, mu: float) -> float:
             np.stack([np.ones_like(theta), mu * np.cos(theta), mu * np.sin(theta)], axis=1) / norm
         )
     along = np.maximum(generatrices @ tau, 0.0)
-    return float(math.sqrt(max(tau @ tau - float(np.max(along)) ** 2, 0.0)))
+    # The residual vector τ − (τ·g) g, not √(‖τ‖² − (τ·g)²), which cancels catastrophically
+    # when the distance is far below ‖τ‖ (found by hypothesis: τ = (512, −1e-4), μ = 0).
+    best = int(np.argmax(along))
+    return float(np.linalg.norm(tau - along[best] * generatrices[best]))
 
 
 # --------------------------------------------------------------------------- projection
