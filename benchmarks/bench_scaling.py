@@ -48,6 +48,11 @@ from dem.packing import loose_packing  # noqa: E402
 from dem.thermal import HeatNetwork, TemperatureSchedule, ThermalParameters, ThermalStepper  # noqa: E402
 
 ALERT, SKIN = 1e-4, 5e-4  # m, the flagship's
+#: The timer: CPU time of the process (all its threads) by default. On a machine shared by
+#: many processes the wall time mostly measures the waiting for a core, which grows with
+#: the length of the measured call and bends every curve; CPU time does not (``--clock``).
+CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
+clock = CLOCKS["cpu"]
 SWEEPS = 50
 SIZES = {
     "tiny": {"detection": {2: (1000, 3000), 3: (1000, 3000)}, "step": {2: (1000, 3000), 3: (1000, 3000)}},
@@ -79,9 +84,9 @@ def step_row(dim: int, count: int, repeats: int) -> dict:
     nscd_step(scene, detector, parameters)  # the table built, impulses warm
     samples, reports = [], []
     for _ in range(repeats):
-        started = time.perf_counter()
+        started = clock()
         reports.append(nscd_step(scene, detector, parameters))
-        samples.append(time.perf_counter() - started)
+        samples.append(clock() - started)
     nscd = statistics.median(samples)
     solved = reports[-1].solved
     table = scene.candidates
@@ -96,19 +101,19 @@ def step_row(dim: int, count: int, repeats: int) -> dict:
     limit = network.explicit_limit()
     samples = []
     for _ in range(repeats):
-        started = time.perf_counter()
+        started = clock()
         explicit.step(network, 0.5 * limit)  # one sub-step
-        samples.append(time.perf_counter() - started)
+        samples.append(clock() - started)
     explicit_time = statistics.median(samples)
     implicit = ThermalStepper(scene, ThermalParameters("backward_euler"), schedules, None, 293.15)
-    started = time.perf_counter()
+    started = clock()
     implicit.step(network, 1.0)
-    factorise = time.perf_counter() - started
+    factorise = clock() - started
     samples = []
     for _ in range(repeats):
-        started = time.perf_counter()
+        started = clock()
         implicit.step(network, 1.0)
-        samples.append(time.perf_counter() - started)
+        samples.append(clock() - started)
     implicit_time = statistics.median(samples)
     bodies = scene.bodies
     body_names = ("position", "velocity", "spin", "radius", "material", "mass", "inertia",
@@ -179,7 +184,7 @@ def plot(detection: list[dict], steps: list[dict], path: Path, note: str) -> Non
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("N particles")
-        ax.set_ylabel("wall time per particle [ns] (flat = O(N))")
+        ax.set_ylabel("time per particle [ns] (flat = O(N))")
         ax.set_title(title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
@@ -194,8 +199,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", choices=tuple(SIZES), default="full")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "scaling")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--clock", choices=tuple(CLOCKS), default="cpu")
     parser.add_argument("--no-append", action="store_true")
     args = parser.parse_args(argv)
+    global clock
+    clock = CLOCKS[args.clock]
+    # bench_detection times with time.perf_counter: give it the same clock.
+    bench_detection.time = type("Clock", (), {"perf_counter": staticmethod(clock)})
     sizes = SIZES[args.size]
     repeats = max(1, args.repeats)
     bench_detection.measure(2, 200, 1)  # compile / cache load before timing
@@ -267,11 +277,13 @@ def main(argv: list[str] | None = None) -> int:
             writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
             writer.writeheader()
             writer.writerows(rows)
-    note = f"{date}; {where}; medians over {repeats} repeats"
+    note = f"{date}; {where}; {args.clock} time, medians over {repeats} repeats"
     plot(detection, steps, args.out / "scaling.png", note)
     text = [
         "", f"## Scaling with N (`benchmarks/bench_scaling.py --size {args.size}`), {date}", "",
-        f"Machine: {where}. Medians over {repeats} repeats (detection: "
+        f"Machine: {where}. {'CPU' if args.clock == 'cpu' else 'Wall'} time "
+        "(`--clock`; CPU time: all the process's threads, so detection's two numba threads "
+        f"add up). Medians over {repeats} repeats (detection: "
         f"{max(5, repeats)}, as bench_detection). Detection: bench_detection's loose packing, "
         "radii 1–2 mm, box punch. Steps: a dense packing of radii 1–1.01 mm whose row gaps are "
         f"below the alert distance, under gravity; the NSCD step does exactly {SWEEPS} sweeps "
