@@ -93,6 +93,13 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="deposit a new bed from the case's seed instead of starting from its packed state",
     )
+    run.add_argument(
+        "--resume",
+        type=Path,
+        metavar="DIR",
+        help="continue the run in DIR from its last checkpoint (DIR/state/checkpoint.h5); "
+        "CASE and --set must give the case DIR was run with (DIR/case.toml does)",
+    )
     run.set_defaults(handler=_run)
 
     compare = commands.add_parser(
@@ -226,17 +233,45 @@ def _run(args: argparse.Namespace) -> int:
     if args.repack:
         args.overrides = ["particles.initial=loose", *args.overrides]
     case = _load(args)
-    scene = build_scene(case)  # invalid input is refused before anything is written
-    out = args.out if args.out is not None else Path("runs") / case.case.name
-    run_dir = RunDirectory(out, case, force=args.force)
+    if args.resume is not None:
+        simulation = Simulation.resume(args.resume, case)  # InputError: not that run's case
+        run_dir = simulation.run_dir
+    else:
+        scene = build_scene(case)  # invalid input is refused before anything is written
+        out = args.out if args.out is not None else Path("runs") / case.case.name
+        run_dir = RunDirectory(out, case, force=args.force)
+        simulation = Simulation(case, scene, run_dir)
     try:
-        Simulation(case, scene, run_dir).run()
+        phases = simulation.run()
         run_dir.logger.info(
             "run directory %s written in %.2f s", run_dir.path, time.perf_counter() - started
         )
     finally:
         run_dir.close()
+    print(phase_table(phases, simulation))
     return 0
+
+
+def phase_table(phases, simulation) -> str:
+    """The end-of-run summary: one row per phase, then the heat ledger."""
+    lines = ["", f"  {'phase':<18} {'steps':>7} {'simulated':>11} {'wall':>9} "
+             f"{'sweeps/step':>11} {'unconverged':>11}  state"]  # fmt: skip
+    for phase in phases:
+        lines.append(
+            f"  {phase.name:<18} {phase.steps:>7} {phase.simulated_time:>9.4g} s "
+            f"{phase.wall_time:>7.1f} s {phase.sweeps_per_step:>11.1f} {phase.unconverged:>11}  "
+            f"{'at rest' if phase.at_rest else 'moving'}"
+        )
+    heat = simulation.heat
+    if heat is not None and heat.stepper is not None:
+        ledger = heat.stepper.ledger
+        lines.append(
+            f"\n  heat ledger: stored {ledger.stored:.4g} J, punch "
+            f"{ledger.reservoirs.get('punch', 0.0):.4g} J, air {ledger.air:.4g} J, radiated "
+            f"{ledger.radiated:.4g} J, residual {ledger.residual:.2g} J"
+        )
+    lines.append(f"\n  run directory: {simulation.run_dir.path if simulation.run_dir else '-'}")
+    return "\n".join(lines)
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -260,17 +295,17 @@ def _compare(args: argparse.Namespace) -> int:
     run_dir = RunDirectory(out, case, force=args.force)
     try:
         result = compare(case, run_dir, mesh_size=args.mesh_size, width=args.width)
-        report = None
-        if args.report:
-            from coupling.report import write_report
-
-            started = time.perf_counter()
-            report = write_report(run_dir.path)
-            result.metrics["timings"]["report"] = time.perf_counter() - started
-            write_metrics(run_dir.path / "metrics.json", result.metrics)
         run_dir.logger.info("metrics in %s", run_dir.path / "metrics.json")
     finally:
         run_dir.close()
+    report = None
+    if args.report:  # after the run directory is closed: the report shows the whole log
+        from coupling.report import write_report
+
+        started = time.perf_counter()
+        report = write_report(run_dir.path)
+        result.metrics["timings"]["report"] = time.perf_counter() - started
+        write_metrics(run_dir.path / "metrics.json", result.metrics)
     print(summary_table(result.metrics))
     if report is not None:
         print(f"report: {report}")

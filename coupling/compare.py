@@ -73,7 +73,15 @@ from dem.progress import Progress
 from dem.rundir import RunDirectory
 from dem.simulation import Simulation
 
-__all__ = ["ComparisonResult", "DemRun", "compare", "run_dem", "penetration_length", "verdict", "write_metrics"]
+__all__ = [
+    "ComparisonResult",
+    "DemRun",
+    "compare",
+    "penetration_length",
+    "run_dem",
+    "verdict",
+    "write_metrics",
+]
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W/(m²·K⁴)
 #: The DEM ledger columns kept per output (heat.csv has them all).

@@ -159,3 +159,35 @@ def test_fclib_command_prints_one_row_per_file(capsys):
     for file, line in zip(files, lines[2:], strict=True):
         assert line.startswith(file.stem) and line.rstrip().endswith("yes")
         assert float(line.split()[5]) <= 1e-4  # the error column reached the tolerance
+
+
+def test_ctrl_c_exits_130_with_a_consistent_directory_and_the_run_resumes(tmp_path):
+    # A real SIGINT to a `demfem run` child: it stops at the next clean point with exit code
+    # 130, says so in its log, and `--resume` finishes the run (dem/simulation.py; the
+    # bitwise equality with a straight run is tests/test_checkpoint.py's).
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    command = [demfem_script(), "run", FLAGSHIP, "--smoke", "--out", str(out),
+               "--set", "output.vtu=false", "--set", "run.progress_interval=0.5"]  # fmt: skip
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    log = out / "run.log"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and child.poll() is None:
+        if log.exists() and "punching:" in log.read_text():
+            break  # the first progress line of the punching: the run is mid-loop
+        time.sleep(0.2)
+    assert child.poll() is None, "the run ended before it could be interrupted"
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=120)
+    assert child.returncode == 130, err.decode()
+    text = log.read_text()
+    assert "interrupted at t =" in text and "--resume" in text
+    assert (out / "state" / "checkpoint.h5").exists() and (out / "state" / "interrupted.h5").exists()
+    resumed = subprocess.run(
+        [demfem_script(), "run", str(out / "case.toml"), "--resume", str(out)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr
+    assert "heating (frozen)" in resumed.stdout  # the summary table of the finished run
