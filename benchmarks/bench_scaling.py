@@ -8,8 +8,9 @@ packing and box punch); an NSCD step and a thermal step 10³–10⁵ in 2D and 1
 3D, on a dense jittered packing of nearly equal steel spheres (radii 1–1.01 mm, row gaps
 below the 0.1 mm alert distance, so most neighbours are contacts) under gravity:
 
-* NSCD step: :func:`dem.nscd.nscd_step` with a fixed 50 sweeps (tolerance 1e-30, cap 50,
-  so every size does the same work per contact), detection included; median over repeats;
+* NSCD step: :func:`dem.nscd.nscd_step` with 50 sweeps (tolerance 1e-30, cap 50, so every
+  size does the same work per contact; the sweeps done are reported, since a sweep that
+  changes nothing ends the solve), detection included; median over repeats;
 * thermal step: one explicit step and one backward-Euler step (SuperLU factorisation
   apart) on the network of the contacts, every contact conducting (H uniform in
   0.5–1.5 mW/K);
@@ -89,6 +90,9 @@ def step_row(dim: int, count: int, repeats: int) -> dict:
         samples.append(clock() - started)
     nscd = statistics.median(samples)
     solved = reports[-1].solved
+    # The cap is 50 but NSGS stops early when a sweep changes nothing at all (a residual of
+    # exactly 0, e.g. every contact open): count the sweeps done.
+    sweeps = statistics.median(report.iterations for report in reports)
     table = scene.candidates
     pairs = table.kind == SPHERE_SPHERE
     rng = np.random.default_rng(0)
@@ -133,7 +137,8 @@ def step_row(dim: int, count: int, repeats: int) -> dict:
         "dim": dim, "N": count, "candidates": table.count, "solved": solved,
         "sphere pairs": int(pairs.sum()), "conducting": conducting,
         "NSCD step [ms]": nscd * 1e3, "NSCD [ns/particle]": nscd / count * 1e9,
-        "NSCD [ns/contact/sweep]": nscd / max(solved, 1) / SWEEPS * 1e9,
+        "sweeps": sweeps,
+        "NSCD [ns/contact/sweep]": nscd / max(solved, 1) / max(sweeps, 1) * 1e9,
         "explicit step [ns/contact]": explicit_time / conducting * 1e9,
         "BE factorisation [ms]": factorise * 1e3,
         "BE step [ns/particle]": implicit_time / count * 1e9,
