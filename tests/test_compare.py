@@ -9,26 +9,17 @@ import meshio
 import numpy as np
 import pytest
 
-from cases import CASES_DIR, load_case
+from cases import CASES_DIR
 from coupling.cli import EXIT_REGRESSION, main
-from coupling.compare import compare
 from dem.errors import EXIT_INPUT_ERROR
-from dem.rundir import RunDirectory
 
 FLAGSHIP = CASES_DIR / "punch_2d.toml"
 BASELINE = __import__("pathlib").Path(__file__).parent / "data" / "baselines" / "punch_2d_smoke.json"
 
 
 @pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    # The committed bed (1000 particles), the case's smoke size: 20 s of heating.
-    case = load_case(FLAGSHIP, load_case(FLAGSHIP).case.smoke)
-    run_dir = RunDirectory(tmp_path_factory.mktemp("compare") / "run", case)
-    try:
-        result = compare(case, run_dir)
-    finally:
-        run_dir.close()
-    return case, result, run_dir.path
+def smoke(smoke_comparison):
+    return smoke_comparison  # tests/conftest.py: the committed bed, 20 s of heating
 
 
 def test_comparison_runs_end_to_end_with_sane_metrics(smoke):

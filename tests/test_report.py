@@ -29,11 +29,10 @@ def _with_report(argv):
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    """The smoke comparison (committed bed, 20 s of heating) and its report, made through
-    the command line once for the module."""
-    out = tmp_path_factory.mktemp("report") / "run"
-    assert cli.main(["compare", "punch_2d", "--smoke", "--out", str(out), "--force"]) == 0
+def run(smoke_comparison):
+    """The smoke comparison (committed bed, 20 s of heating; tests/conftest.py, shared with
+    test_compare) and its report, made through the command line."""
+    out = smoke_comparison[2]
     assert _with_report(["report", str(out)]) == 0
     return out
 
