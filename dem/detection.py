@@ -286,8 +286,8 @@ class Detector:
             ``reference_position`` (N, dim) [m], ``reference_radius`` (N,) [m],
             ``wall_normal``, ``wall_offset``, ``punch_shape`` (int64 scalar, −1 for none),
             ``punch_centre`` and ``punch_half`` [m], ``counters`` (rebuilds, updates,
-            growths, capacity_per_particle), ``moved`` [m] — all copies, ready for
-            ``numpy.savez``.
+            growths, capacity_per_particle), ``moved`` [m], ``skin`` [m] (it may have been
+            widened, see :meth:`widen`) — all copies, ready for ``numpy.savez``.
         """
         return {
             "reference_position": self._reference_position.copy(),
@@ -302,6 +302,7 @@ class Detector:
                 dtype=np.int64,
             ),
             "moved": np.float64(self.moved),
+            "skin": np.float64(self.skin),
         }
 
     def restore(self, state: dict[str, np.ndarray], table: CandidateTable) -> None:
@@ -334,6 +335,8 @@ class Detector:
             copy=True,
         )
         self.moved = float(state["moved"])
+        if "skin" in state:  # states saved before the skin could widen lack it
+            self.skin = _non_negative("state.skin", float(state["skin"]))
         self._has_reference = True
         self._table = table
 

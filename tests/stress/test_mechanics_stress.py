@@ -29,7 +29,9 @@ from mechanics_scenes import (
 )
 
 from cases import CASES_DIR, load_case
+from dem._kernels import detection as detection_kernels
 from dem.build import build_scene
+from dem.detection import Detector
 from dem.packing import loose_packing
 from dem.rundir import RunDirectory
 
@@ -363,3 +365,45 @@ def test_a_long_run_at_rest_does_not_drift(steps, margins):
     assert mechanical_energy(scene) <= start_energy * (1 + 1e-9)
     margins(steps=steps, drift=drift, largest_overlap=largest, bound=bound,
             sweeps_per_step=float(np.mean([r.iterations for r in reports])))  # fmt: skip
+
+
+# ------------------------------------------------------------------ the detector's side
+def test_a_widened_skin_survives_a_restart():
+    # A restart (Detector.state / restore) must resume with the skin the run widened to,
+    # or the resumed run would decide its rebuilds differently from the original.
+    scene = _column(2, 1.0, wall=True)
+    stepper = Stepper(scene, dt=1e-2)
+    stepper.step(2)
+    detector = stepper.detector
+    assert detector.skin > 5e-4
+    resumed = Detector(2, scene.box, detector.alert_distance, 5e-4)
+    resumed.restore(detector.state(), scene.candidates)
+    assert resumed.skin == detector.skin and resumed.coverage == detector.coverage
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_serial_refresh_is_the_parallel_one_bitwise(dim):
+    # Small tables are refreshed on one thread (dem.detection.SERIAL_REFRESH_ROWS): the same
+    # rows, the same arithmetic, so bitwise the same gaps, normals and points.
+    box = np.array([0.03] * dim)
+    position, radius = loose_packing(50, 1e-3, 2e-3, box, 4, margin=0.0)
+    scene = scene_of(position, radius, box)
+    detector = Detector(dim, box, 5e-4, 5e-4)
+    table = detector.update(scene.bodies, scene.walls, None)
+    arguments = detector._obstacles(scene.walls, None).kernel_arguments()
+    outputs = []
+    for kernel in (
+        detection_kernels.refresh_candidates,
+        detection_kernels.refresh_candidates_serial,
+    ):
+        gap, normal, point = (
+            np.zeros(table.count),
+            np.zeros((table.count, dim)),
+            np.zeros((table.count, dim)),
+        )
+        kernel(table.kind, table.candidate, table.antagonist, scene.bodies.position,
+               scene.bodies.radius, *arguments, gap, normal, point)  # fmt: skip
+        outputs.append((gap, normal, point))
+    for parallel, serial in zip(*outputs, strict=True):
+        np.testing.assert_array_equal(parallel, serial)
+    np.testing.assert_array_equal(outputs[1][0], table.gap)
