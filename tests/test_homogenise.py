@@ -13,8 +13,8 @@ from coupling.homogenise import (
     kernel_homogenise,
     virtual_conductivity,
 )
-from dem.errors import InputError
 from dem.detection import Detector
+from dem.errors import InputError
 
 R = 1e-3
 D = 2 * R
