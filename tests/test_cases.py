@@ -244,3 +244,16 @@ def test_malformed_case_files_give_one_line_naming_the_key_and_exit_code_3(
     assert "Traceback" not in err
     assert expected in lines[0], lines[0]
     assert not (tmp_path / "run").exists()  # refused before anything is written
+
+
+@pytest.mark.parametrize("path", list_cases(), ids=lambda p: p.stem)
+def test_every_bundled_case_round_trips_through_its_resolved_file(path, tmp_path):
+    # The resolved file holds every key, derived ones included (a lattice's count and radii,
+    # a list's); loading it gives the same case, and the same scene inputs.
+    case = load_case(path)
+    written = tmp_path / "resolved.toml"
+    write_case(case, written)
+    again = load_case(written)
+    assert again == case
+    assert again.particles == case.particles and again.lattice == case.lattice
+    assert again.box == case.box and again.heat == case.heat
