@@ -314,7 +314,10 @@ class MechanicsSpec:
     dt: float = key(1.0e-3, unit="s", doc="time step Δt of the NSCD mechanics", check=positive)
     theta: float = key(0.5, unit="-", doc="θ of the Moreau–Jean scheme", check=between(0.5, 1.0))
     gravity: float = key(
-        9.81, unit="m/s²", doc="gravitational acceleration, along −e_vertical", check=nonnegative
+        9.81,
+        unit="m/s²",
+        doc="gravitational acceleration, along −e_vertical (tilted by `incline_degrees`)",
+        check=nonnegative,
     )
     incline_degrees: float = key(
         0.0, unit="°", check=Check("in [0, 90)", lambda v: 0 <= v < 90),
