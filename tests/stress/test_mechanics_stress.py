@@ -174,6 +174,23 @@ def test_deposition_at_large_steps_settles_within_the_bound(dt, count, margins):
     margins(energy_lost=-gained, energy_start=start)
 
 
+@pytest.mark.parametrize("friction", [0.3, pytest.param(1.0, marks=pytest.mark.slow)])
+def test_deposition_in_3d_at_large_steps(friction, margins):
+    # punch_3d loose with 300 grains (about 2 layers), Δt = 1e-2 s, deposition only.
+    case = load_case(
+        CASES_DIR / "punch_3d.toml",
+        ["particles.count=300", "heat.enabled=false", "run.duration=0", "mechanics.dt=1e-2",
+         f"contact_laws.friction={friction}"],
+    )  # fmt: skip
+    recorder = RecordingSimulation(case)
+    start = mechanical_energy(recorder.scene)
+    error = recorder.run()
+    assert error is None and recorder.simulation.phases[0].at_rest
+    figures = check_run(recorder, case, error, margins)
+    gained = mechanical_energy(recorder.scene) - start
+    assert gained <= energy_gain_allowed(recorder.scene, case, figures["largest_overlap"])
+
+
 def test_high_friction_with_a_capped_solver_reports_every_unconverged_step(tmp_path, margins):
     # μ = 1 and 20 sweeps a step: Gauss–Seidel cannot converge on a settling bed; every such
     # step must be counted, written to steps.csv and warned in run.log, never silent.
