@@ -117,8 +117,8 @@ def test_chain_reaches_the_linear_steady_state_with_jumps_at_the_walls():
     flow = (hot - cold) / (2.0 / h_wall + (n - 1) / h)
     expected = hot - flow * (1.0 / h_wall + np.arange(n) / h)
     order = np.argsort(simulation.scene.bodies.position[:, 0])
-    # Backward Euler's fixed point is the steady state exactly; the slowest mode (τ ≈ 490 s,
-    # the continuum's R·C/π² of the chain) has decayed by (1 + Δt/τ)^−240 ≈ 1e-10.
+    # Backward Euler's fixed point is the steady state exactly; the slowest mode (τ = 737 s,
+    # the smallest eigenvalue of C⁻¹A for this chain) has decayed by (1 + Δt/τ)^−480 ≈ 2e-14.
     np.testing.assert_allclose(simulation.scene.bodies.temperature[order], expected, atol=1e-6)
 
 
