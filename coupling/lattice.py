@@ -131,6 +131,14 @@ def compare_lattice(case: Case, run_dir: RunDirectory | None = None) -> Comparis
         )  # fmt: skip
     if not case.box.hot_walls:
         raise InputError("box.hot_walls", [], "a lattice comparison needs a hot wall")
+    across = {"left", "right"}
+    sides = {"bottom", "top"} if case.dim == 2 else {"front", "back", "bottom", "top"}
+    if not sides <= set(case.box.adiabatic) or across & set(case.box.adiabatic):
+        raise InputError(
+            "box.adiabatic", list(case.box.adiabatic),
+            f"a lattice comparison (the slab's solution along x) needs {', '.join(sorted(sides))}"
+            " adiabatic and left, right conducting",
+        )  # fmt: skip
     timings: dict[str, float] = {}
     started = time.perf_counter()
     scene = build_scene(case)
@@ -180,11 +188,12 @@ def compare_lattice(case: Case, run_dir: RunDirectory | None = None) -> Comparis
         boundary_conditions=conditions, order=case.compare.element_order,
     )  # fmt: skip
     crank_nicolson = case.heat.integrator == "crank_nicolson"
-    # The DEM's own scheme and start-up (dem.thermal.ThermalParameters: 2 backward-Euler
-    # steps before Crank–Nicolson), so both share the time discretisation.
+    # The DEM's own scheme and start-up (backward-Euler steps before Crank–Nicolson), so both
+    # share the time discretisation.
+    startup = simulation.heat.stepper.parameters.startup_steps if crank_nicolson else 0
     solver = TransientSolver(
         problem, case.heat.dt, theta=0.5 if crank_nicolson else 1.0,
-        initial=case.particles.temperature, startup_steps=2 if crank_nicolson else 0,
+        initial=case.particles.temperature, startup_steps=startup,
     )  # fmt: skip
     probes = Probes(problem, scene.bodies.position[:, :1])
     cold = case.particles.temperature
