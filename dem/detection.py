@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from dem._kernels import detection as kernels
@@ -47,6 +48,10 @@ _CELL_MARGIN = 1e-9
 #: of 30 spheres fell from 23 ms to 0.65 ms. A row costs about 90 ns on one thread, so
 #: the pool (2 cores at best) can pay off only for tables of about 1e5 rows and more.
 SERIAL_REFRESH_ROWS = 100_000
+#: Rebuilds of fewer particles run their parallel kernels on one thread
+#: (``numba.set_num_threads(1)`` around them): the flagship's 1000 particles rebuilt in
+#: 22–32 ms with the pool on the loaded machine, 0.8 ms on one thread (medians of 50).
+SERIAL_REBUILD_PARTICLES = 20_000
 #: Headroom added when the per-particle capacity grows, so a packing that slowly gains
 #: neighbours does not regrow at every rebuild.
 _GROWTH = 1.25
@@ -520,6 +525,18 @@ class Detector:
         return padded_shape, padded_width
 
     def _rebuild(
+        self, position, radius, obstacles: _Obstacles, previous, reason: str
+    ) -> CandidateTable:
+        if position.shape[0] >= SERIAL_REBUILD_PARTICLES:
+            return self._rebuild_table(position, radius, obstacles, previous, reason)
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            return self._rebuild_table(position, radius, obstacles, previous, reason)
+        finally:
+            numba.set_num_threads(threads)
+
+    def _rebuild_table(
         self, position, radius, obstacles: _Obstacles, previous, reason: str
     ) -> CandidateTable:
         n = position.shape[0]
