@@ -372,3 +372,19 @@ def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins)
     margins(excursion=worst, residual=ledger.residual / ledger.scale,
             radiated=ledger.radiated, hottest=float(outputs.max()),
             crank_nicolson_ratio=heat.stepper.crank_nicolson_ratio)  # fmt: skip
+
+
+@pytest.mark.slow
+def test_the_flagship_refuses_an_explicit_heating_it_cannot_afford():
+    # Explicit with the contrast of 1e6: the positivity limit is 7.5e-6 s, so each 1 ms
+    # step of the punching takes 266 sub-steps (allowed, logged), and the frozen heating's
+    # heat.dt = 0.5 s would take 1.3e5: refused with the InputError naming the key.
+    case = load_case(
+        CASES_DIR / "punch_2d.toml",
+        ["heat.duration=1", "heat.output_interval=1", *CONTRAST, "heat.integrator=explicit"],
+    )
+    recorder = RecordingSimulation(case)
+    with pytest.raises(InputError, match="heat.integrator") as refused:
+        recorder.run()
+    assert "use backward_euler" in str(refused.value)
+    assert any("sub-steps" in text for _, text in recorder.messages)
