@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dem._kernels import nscd as kernels
-from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
+from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL, CandidateTable
 from dem.detection import Detector
 from dem.errors import InputError
 from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
@@ -296,7 +296,7 @@ class _Solution:
 
 def _solve(
     scene: Scene,
-    table,
+    table: CandidateTable,
     params: NscdParameters,
     inv_mass: np.ndarray,
     inv_inertia: np.ndarray,
