@@ -134,8 +134,9 @@ def test_lumped_cooling_decays_exponentially_with_h_of_the_correlation():
     excess = np.array([row["temperature"][0] for row in simulation.heat_outputs])
     excess -= case.air.temperature
     slope, intercept = np.polyfit(times, np.log(excess), 1)
-    # Exponential: log-linear to the scheme's error (CN at Δt = τ/186: below 1e-5).
-    assert np.allclose(np.log(excess), intercept + slope * times, atol=1e-5)
+    # Exponential: log-linear to the scheme's error — the two backward-Euler start-up steps'
+    # (Δt/τ)²/2 each, 3e-5 in all (2.0e-5 measured); Crank–Nicolson's far below.
+    assert np.abs(np.log(excess) - (intercept + slope * times)).max() < 5e-5
     # The rate against the textbook h: 2 % covers the table's interpolation and the air
     # property fit of dem.air.
     assert -1.0 / slope == pytest.approx(tau, rel=2e-2)
