@@ -130,9 +130,10 @@ LATTICES = [
 
 def _check_orders(name, kind, levels):
     errors = lattice_errors(name, kind, levels)
-    # The bound: a fitted order of at least 1.7 (2 for the finite-difference analogy;
-    # the P2 FEM on L/128 and the shared Crank–Nicolson steps leave errors far below the
-    # finest lattice's).
+    # The bound: a fitted order of at least 1.7 (2 for the finite-difference analogy).
+    # The FEM's own errors are far below the finest lattice's (measured at 80 columns: P2 on
+    # L/512 instead of L/128 moves the largest difference by 1e-8 of 2.5e-4; Δt/4 moves each
+    # model by 1.3e-6 and their difference by 2e-9, the time error being shared).
     assert fitted_order(levels, errors["relative_l2"]) >= 1.7, errors
     assert fitted_order(levels, errors["max"]) >= 1.7, errors
     assert np.all(np.diff(errors["relative_l2"]) < 0) and np.all(np.diff(errors["max"]) < 0)
