@@ -62,7 +62,11 @@ from dem.thermal import HeatNetwork
 __all__ = ["PhaseSummary", "Simulation", "kinetic_energy"]
 
 #: The per-step log's columns: the mechanics' own, then the phase and the smallest gap.
-LOG_COLUMNS = (*DEFAULT_COLUMNS, "phase", "min_gap")
+LOG_COLUMNS = (*DEFAULT_COLUMNS, "phase", "min_gap", "violation", "widened_skin")
+#: The overlap a step's law violation ε sustains, ε·Δt/β (dem.nscd's penetration bound),
+#: is warned about (once) beyond this fraction of mechanics.max_overlap × R_min: the early
+#: sign of a blow-up (docs/stress.md).
+OVERLAP_WARNING = 0.5
 #: The skin is raised when the reach of a step (dem.nscd.StepReport.reach) exceeds this.
 REACH_LIMIT = 0.8
 #: Wall time between two periodic checkpoints when the case does not say
@@ -179,6 +183,7 @@ class Simulation:
         self.phases: list[PhaseSummary] = []
         self.last_report: StepReport | None = None
         self._warned_unconverged = False
+        self._warned_violation = False
         self.heat = HeatModel(case, scene, self._info) if case.heat.enabled else None
         self.heat_log: StepLog | None = None
         self._next_heat_output = 0.0
@@ -950,7 +955,8 @@ class Simulation:
                 problem = (
                     f"candidate {table.candidate[worst]} and antagonist {table.antagonist[worst]} "
                     f"(kind {table.kind[worst]}) overlap by {-report.min_gap:.3g} m, more than "
-                    f"mechanics.max_overlap × R_min = {self.max_overlap:.3g} m"
+                    f"mechanics.max_overlap × R_min = {self.max_overlap:.3g} m (lower "
+                    "mechanics.dt or raise mechanics.overlap_correction; docs/stress.md)"
                 )
         if problem is None:
             return
@@ -1019,8 +1025,21 @@ class Simulation:
                 "rebuilds": self.detector.rebuilds,
                 "phase": phase,
                 "min_gap": report.min_gap if math.isfinite(report.min_gap) else None,
+                "violation": report.violation,
+                "widened_skin": report.widened_skin,
             }
         )
+        beta = self.parameters.overlap_correction
+        sustained = report.violation * self.parameters.dt / beta if beta > 0 else 0.0
+        if sustained > OVERLAP_WARNING * self.max_overlap and not self._warned_violation:
+            self._warned_violation = True
+            self._warn(
+                "step %d: the contact solver leaves the law violated by %.3g m/s, which sustains "
+                "overlaps of %.3g m (ε·Δt/β), more than half of mechanics.max_overlap × R_min = "
+                "%.3g m; lower mechanics.dt, tighten mechanics.tolerance or raise "
+                "mechanics.overlap_correction",
+                self.scene.step, report.violation, sustained, self.max_overlap,
+            )  # fmt: skip
 
     def _write_frame(self, heat_output: bool = False) -> None:
         """A state file and a VTU frame: named by step while the mechanics runs, by heat
