@@ -14,7 +14,8 @@ next, and each starts from the numba cache as a user's run does):
   on the FCLIB problems, as a performance profile.
 
 ``--quick`` runs every part at its small size (under 10 minutes on the 2-core machine);
-the default is the full size (about an hour). Outputs go to ``DIR/tradeoffs``,
+the default is the full size (not yet timed as a whole: its FCLIB profile alone took 23
+minutes of wall time on the shared machine). Outputs go to ``DIR/tradeoffs``,
 ``DIR/scaling`` and ``DIR/fclib``, with ``DIR/index.md`` listing them and the time of
 each part. ``--record`` appends the sections to ``benchmarks/RESULTS.md``.
 
