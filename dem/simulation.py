@@ -317,17 +317,22 @@ class Simulation:
 
     def _run_stages(self) -> None:
         case = self.case
-        deposit = case.particles.initial == "loose" and case.run.deposit
+        start = case.particles.initial
+        deposit = start == "loose" and case.run.deposit
         punching = self.scene.punch is not None and case.run.duration > 0
+        # A listed start without a punch (an incline, a column) moves for run.duration.
+        motion = self.scene.punch is None and start == "list" and case.run.duration > 0
         heating = self.heat is not None and case.heat.duration > 0
         if self.stage == "start":
             self._info(
-                "case %s: %dD, %d particles, box %s m; stages: deposition %s, punching %s, heat %s",
+                "case %s: %dD, %d particles, box %s m; stages: deposition %s, %s, heat %s",
                 case.case.name, self.scene.dim, self.scene.bodies.count, self.scene.box.tolist(),
-                "on (loose start)" if deposit else "off (packed start)" if case.particles.initial == "packed"
+                "on (loose start)" if deposit else f"off ({start} start)" if start != "loose"
                 else "off (run.deposit = false)",
-                "off (no punch)" if self.scene.punch is None else "off (run.duration = 0)" if not punching
-                else f"on ({case.punch.drive} drive)",
+                f"mechanics on for run.duration = {case.run.duration} s" if motion
+                else "punching off (no punch)" if self.scene.punch is None
+                else "punching off (run.duration = 0)" if not punching
+                else f"punching on ({case.punch.drive} drive)",
                 "off (heat.enabled = false)" if self.heat is None else self.heat.describe(),
             )  # fmt: skip
             self._write_frame()
@@ -361,6 +366,11 @@ class Simulation:
                 self._punch_at_rest = self.advance(
                     "punching", drive_punch=True, limit=case.run.duration, heat=True
                 ).at_rest
+            elif motion:
+                self._punch_at_rest = self.advance(
+                    "mechanics", drive_punch=False, limit=case.run.duration, heat=True,
+                    until_rest=False,
+                ).at_rest  # fmt: skip
             self._enter("heating")
         if self.stage == "heating":
             if heating:

@@ -43,11 +43,12 @@ def run_case(name: str, *overrides: str) -> Simulation:
 
 
 def mechanics(name: str, *overrides: str) -> Simulation:
-    """The case's scene stepped for ``run.duration`` (a listed start is not deposited by
-    Simulation.run: the steps are taken here)."""
+    """The case run: a listed start without a punch moves for ``run.duration`` (the
+    "mechanics" phase of Simulation.run)."""
     case = smoke_case(name, *overrides)
     simulation = Simulation(case, build_scene(case))
-    simulation.advance("mechanics", drive_punch=False, limit=case.run.duration, until_rest=False)
+    simulation.run()
+    assert [phase.name for phase in simulation.phases][:1] == ["mechanics"]
     return simulation
 
 
