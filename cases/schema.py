@@ -441,6 +441,11 @@ class RunSpec:
         5.0, unit="s", doc="wall time between progress lines", check=positive
     )
     deterministic: bool = key(False, doc="one thread, sorted contacts: bitwise-reproducible runs")
+    checkpoint_every: float = key(
+        600.0, unit="s", check=nonnegative,
+        doc="wall time between two checkpoints (state/checkpoint.h5, which demfem run --resume "
+        "continues from); 0: only at the start, on Ctrl-C and at the end",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -109,6 +109,7 @@ class HeatModel:
                 count,
                 limit,
             ),
+            on_warning=self._warn_once,  # Crank–Nicolson beyond its monotone steps: in run.log
         )
         self.probes = probe_particles(scene, heat.probe_depths)
         self.network: HeatNetwork | None = None
