@@ -859,8 +859,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m coupling.sweep STUDY ...``, the same as ``demfem sweep`` (until the
-    command is wired into coupling.cli)."""
+    """``python -m coupling.sweep STUDY ...``, the same as ``demfem sweep``."""
     parser = argparse.ArgumentParser(prog="demfem")
     register(parser.add_subparsers(required=True))
     args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
