@@ -244,3 +244,21 @@ def test_lumped_capacity_is_refused_for_p2():
 
     with pytest.raises(InputError, match="lumped_capacity"):
         HeatProblem(strip(1.0, 0.1, 4, 1), 1.0, order=2, lumped_capacity=True)
+
+
+def test_robin_heat_flow_from_the_assembled_vector_equals_the_functional():
+    # The part's vector r_i = ∫ H φ_i gives ∫ H (T_r − T) as T_r Σ r − r·T; the Functional
+    # on the facet basis (the naive twin) integrates the same quadrature: round-off apart.
+    from fem_reference import forms
+
+    mesh = strip(1.0, 0.3, 12, 4)
+    for order in (1, 2):
+        problem = HeatProblem(mesh, 2.0, order=order,
+                              boundary_conditions={"right": Robin(lambda x: 1.0 + x[1], 3.0)})  # fmt: skip
+        temperature = np.random.default_rng(order).normal(size=problem.n_dofs)
+        basis = problem.facet_bases["right"]
+        naive = forms.robin_heat_flow.assemble(
+            basis, conductance=problem._robin_conductance["right"], reservoir=3.0,
+            temperature=basis.interpolate(temperature), weight=forms.measure_weight(basis, False),
+        )  # fmt: skip
+        assert problem.robin_heat_flow("right", temperature, 0.0) == pytest.approx(naive, rel=1e-12)
