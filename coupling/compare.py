@@ -69,6 +69,7 @@ from coupling.homogenise import (
     kernel_homogenise,
 )
 from dem.build import build_scene
+from dem.errors import InputError, RunError
 from dem.progress import Progress
 from dem.rundir import RunDirectory
 from dem.simulation import Simulation
@@ -228,8 +229,6 @@ def run_dem(case: Case, run_dir: RunDirectory | None = None) -> DemRun:
     for phase in simulation.phases:
         timings[f"dem_{phase.name.split()[0]}"] = phase.wall_time
     if "scene" not in frozen:
-        from dem.errors import RunError
-
         raise RunError(
             "the DEM run never froze its mechanics (heat.freeze = false, or the bed not at "
             "rest within run.duration): the comparison window starts at the freeze"
@@ -244,7 +243,16 @@ def _continuum_model(case, state, conductance, air_conductance, mesh_size, width
     from fem_reference.output import locate
 
     grid = homogenise(state, conductance, air_conductance, width)
-    mesh = punch_geometry(case, state, mesh_size=mesh_size).mesh
+    try:
+        mesh = punch_geometry(case, state, mesh_size=mesh_size).mesh
+    except InputError as error:
+        if error.field != "punch":
+            raise
+        raise RunError(
+            f"the DEM state at the freeze has no continuum geometry: {error}. The punch went "
+            "down as driven but the bed gave way under its face (it rests on grains beside "
+            "it); a deeper punch.indentation, a slower punch.speed or another bed may avoid it"
+        ) from None
     centroids = mesh.p[:, mesh.t].mean(axis=1).T
     fields = kernel_homogenise(
         state, conductance, air_conductance, centroids, lambda x: locate(mesh, x) >= 0, width
