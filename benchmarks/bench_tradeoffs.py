@@ -307,6 +307,7 @@ def knob_nsgs(size: str, repeats: int) -> Study:
             "contacts not in ref": len(force) - len(common),
             "time": elapsed, "error": float(np.abs(theta - ref_theta).max()),
             "rms Δθ": float(np.sqrt(np.mean((theta - ref_theta) ** 2))),
+            "floor": group == "floor",
         })  # fmt: skip
     notes = [
         f"punch_2d from its packed state: the punching phase (its wall time is the time), "

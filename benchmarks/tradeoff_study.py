@@ -32,7 +32,9 @@ class Study:
     error_label : what ``error`` is, with its unit
     rows : one dict per setting with at least ``setting`` (str), ``group`` (str: the
         series the point belongs to in the plot), ``time`` [s] and ``error``; a row
-        with ``reference=True`` is the reference itself (left out of the plot and front)
+        with ``reference=True`` is the reference itself (left out of the plot and front);
+        one with ``floor=True`` is also drawn as a band: the error of a run as good as the
+        reference: differences of that size are noise
     repeats : repeats each time is the median of
     notes : lines printed under the table (what the reference is, caveats)
     """
@@ -127,6 +129,10 @@ def _plot(study: Study, rows: list[dict], front: np.ndarray, path: Path, date: s
         for r in mine:
             axes.annotate(str(r["setting"]), (r["time"], r["error"]), fontsize=7,
                           xytext=(3, 3), textcoords="offset points")  # fmt: skip
+    for r in rows:
+        if r.get("floor") and _plottable(r):  # an error no setting can go below: a band
+            axes.axhline(r["error"], color="0.5", lw=6, alpha=0.3,
+                         label=f"{r['setting']}: as converged as the reference")  # fmt: skip
     on = [r for r, f in zip(rows, front, strict=True) if f and _plottable(r)]
     on.sort(key=lambda r: r["time"])
     if on:
