@@ -78,6 +78,7 @@ class HeatModel:
             gas_min_gap=heat.gas_min_gap,
         )
         self._warned: set[str] = set()
+        self._explicit_coupled = False
         h_v = convection_coefficient(
             heat.convection,
             2.0 * scene.bodies.radius,
@@ -167,8 +168,28 @@ class HeatModel:
             )
         elif self.case.heat.radiation and self._radiation_age >= self.case.heat.radiation_interval:
             self.build_network(self._frozen_force)
-        self.stepper.step(self.network, dt)
+        self.stepper.step(self.network, dt, self._coupled_integrator(dt, normal_force))
         self._radiation_age += 1
+
+    def _coupled_integrator(self, dt: float, normal_force: np.ndarray | None) -> str | None:
+        """The integrator of a step taken with the mechanics (a network new at every step):
+        explicit when Δt is within the explicit scheme's positivity limit (safety 1/2), where
+        it is as accurate as the implicit schemes and needs no factorisation — backward
+        Euler refactorised the network at every 1 ms mechanical step, 12 % of the flagship's
+        run (docs/performance.md); otherwise the case's own (None)."""
+        if normal_force is None or self.case.heat.integrator == "explicit":
+            return None
+        limit = self.network.explicit_limit()
+        if not dt <= 0.5 * limit:
+            return None
+        if not self._explicit_coupled:
+            self._explicit_coupled = True
+            self.info(
+                "heat: steps taken with the mechanics are explicit (Δt = %.3g s, positivity "
+                "limit %.3g s): no factorisation per mechanical step; heat.integrator = %s "
+                "once the mechanics is frozen", dt, limit, self.case.heat.integrator,
+            )  # fmt: skip
+        return "explicit"
 
     def place_probes(self) -> None:
         """Choose the probe particles around the punch where it is now."""

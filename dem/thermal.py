@@ -359,13 +359,14 @@ class ThermalStepper:
         punch = self.punch_schedule(time) if self.punch_schedule is not None else np.nan
         return walls, punch
 
-    def step(self, network: HeatNetwork, dt: float) -> None:
-        """Advance the temperatures by ``dt`` [s] over ``network`` (fixed over the step)."""
+    def step(self, network: HeatNetwork, dt: float, integrator: str | None = None) -> None:
+        """Advance the temperatures by ``dt`` [s] over ``network`` (fixed over the step);
+        ``integrator`` overrides the parameters' for this step (one of :data:`INTEGRATORS`)."""
         if not dt > 0:
             raise InputError("heat.dt", dt, "must be > 0")
         temperature = self.scene.bodies.temperature
         t0, t1 = self.time, self.time + dt
-        integrator = self.parameters.integrator
+        integrator = integrator or self.parameters.integrator
         if integrator == "crank_nicolson" and self.steps < self.parameters.startup_steps:
             integrator = "backward_euler"
         if integrator == "explicit":

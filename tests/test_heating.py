@@ -109,3 +109,31 @@ def test_radiation_on_closes_the_ledger_and_adds_heat():
     assert ledger.radiated > 0  # the hot punch radiates into the bed
     assert abs(ledger.residual) < 1e-10 * ledger.scale
     assert ledger.stored > off.heat.stepper.ledger.stored
+
+
+@pytest.mark.parametrize("integrator", ["backward_euler", "crank_nicolson"])
+def test_steps_with_the_mechanics_are_explicit_within_the_positivity_limit(integrator):
+    # With the mechanics running the network is new at every step: within half the explicit
+    # limit the step is explicit (no factorisation), beyond it the case's own integrator;
+    # a frozen network (no forces given) always keeps the case's integrator.
+    from dem.heating import HeatModel
+
+    case = load_case(FLAGSHIP, [f"heat.integrator={integrator}"])
+    scene = build_scene(case)
+    heat = HeatModel(case, scene)
+    forces = np.full(scene.candidates.count, 1.0)
+    heat.build_network(forces)
+    limit = heat.network.explicit_limit()
+    assert heat._coupled_integrator(0.4 * limit, forces) == "explicit"
+    assert heat._coupled_integrator(0.6 * limit, forces) is None
+    assert heat._coupled_integrator(0.4 * limit, None) is None
+    # The step it takes is the explicit scheme's: the same temperatures as that step alone.
+    before = scene.bodies.temperature.copy()
+    scene.bodies.temperature[:] = np.linspace(290.0, 1200.0, scene.bodies.count)
+    start = scene.bodies.temperature.copy()
+    heat.advance(1e-3, forces)
+    coupled = scene.bodies.temperature.copy()
+    scene.bodies.temperature[:] = start
+    heat.stepper.step(heat.build_network(forces), 1e-3, "explicit")
+    np.testing.assert_array_equal(coupled, scene.bodies.temperature)
+    scene.bodies.temperature[:] = before
