@@ -363,7 +363,9 @@ def summary_table(metrics: dict) -> str:
             "  wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in metrics["timings"].items())
         )
     if verdict:
-        lines += ["", f"verdict: {'PASS' if verdict['passed'] else 'FAIL'}"]
+        lines += ["", "verdict: PASS" if verdict["passed"] else
+                  "verdict: FAIL (a metric beyond the tolerance of the case's [compare] section; "
+                  "docs/validation.md discusses where a continuum cannot follow the DEM)"]  # fmt: skip
     return "\n".join(lines)
 
 
