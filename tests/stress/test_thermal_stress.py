@@ -364,7 +364,10 @@ def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins)
     # Round-off of the largest term: 1e-9 (the contrast's fluxes H·ΔT of 1e3 W/K across
     # nearly equal temperatures lose digits: 2.3e-10 measured, 6e-13 with the Hertz law).
     assert abs(ledger.residual) <= 1e-9 * ledger.scale
+    # In a run the stepper's warning goes to the run's log (dem.heating: on_warning), a
+    # Python warning only without one: count both.
     warned = [str(w.message) for w in caught if "crank_nicolson" in str(w.message)]
+    warned += [text for _, text in recorder.messages if "monotonicity limit" in text]
     if "heat.integrator=crank_nicolson" in overrides:
         assert heat.stepper.crank_nicolson_ratio > 1 and len(warned) == 1
     else:
