@@ -423,9 +423,7 @@ def knob_detection(size: str, repeats: int) -> Study:
 
 # ---------------------------------------------------------------- FEM and homogenisation
 def knob_fem(size: str, repeats: int) -> Study:
-    import inspect
-
-    import coupling.compare as comparison
+    from coupling.compare import compare, run_dem
 
     duration = {"tiny": 5.0, "quick": 10.0, "full": 20.0}[size]
     base = load_case(CASES_DIR / "punch_2d.toml", [f"heat.duration={duration}",
@@ -433,34 +431,20 @@ def knob_fem(size: str, repeats: int) -> Study:
     diameter = base.particles.radius_min + base.particles.radius_max  # mean diameter, m
     meshes = {"tiny": (4.0, 2.0), "quick": (4.0, 2.0, 1.0), "full": (6.0, 4.0, 2.0, 1.0, 0.5)}[size]
     widths = {"tiny": (4.0,), "quick": (8.0, 4.0, 2.0), "full": (12.0, 8.0, 4.0, 2.0)}[size]
-    with_order = "element_order" in inspect.signature(comparison.compare).parameters
-    # The DEM run is the same for every FEM setting (deterministic, same case): run it once.
-    # coupling.compare._run_dem is private; without it every call reruns the DEM (slower).
-    original_dem = getattr(comparison, "_run_dem", None)
-    dem_cache: dict = {}
-    if original_dem is not None:
-
-        def cached_dem(case, run_dir, timings):
-            if "run" not in dem_cache:
-                dem_cache["run"] = original_dem(case, run_dir, timings)
-            return dem_cache["run"]
-
-        comparison._run_dem = cached_dem
+    # The DEM run is the same for every FEM setting: run it once (compare(..., dem=...)).
+    dem = run_dem(base)
     results = {}
-    # A first comparison, untimed: the DEM run, the gmsh and scikit-fem imports, first calls.
-    comparison.compare(base, mesh_size=meshes[0] * diameter, width=widths[0] * diameter)
+    # A first comparison, untimed: the gmsh and scikit-fem imports, first calls.
+    compare(base, mesh_size=meshes[0] * diameter, width=widths[0] * diameter, dem=dem)
 
     def run(mesh_factor, width_factor, order=1):
         key = (mesh_factor, width_factor, order)
         if key not in results:
-            options = {"element_order": order} if with_order else {}
             samples = []
             for _ in range(repeats):
-                result = comparison.compare(base, mesh_size=mesh_factor * diameter,
-                                            width=width_factor * diameter, **options)  # fmt: skip
-                timings = result.timings
-                samples.append(timings["fem"] if "fem" in timings
-                               else timings["fem_setup"] + timings["fem_march"])  # fmt: skip
+                result = compare(base, mesh_size=mesh_factor * diameter, width=width_factor * diameter,
+                                 element_order=order, dem=dem)  # fmt: skip
+                samples.append(result.timings["fem_setup"] + result.timings["fem_march"])
             results[key] = (statistics.median(samples), result)
         return results[key]
 
@@ -476,15 +460,10 @@ def knob_fem(size: str, repeats: int) -> Study:
                 "DEM-FEM rel L2": result.metrics["final"]["relative_l2"],
                 "reference": key == reference_key}  # fmt: skip
 
-    try:
-        rows = [row("mesh size", f"h {m:g}d", (m, 4.0, 1), (meshes[-1], 4.0, 1)) for m in meshes]
-        rows += [row("width", f"w {w:g}d", (2.0, w, 1), (2.0, widths[-1], 1)) for w in widths]
-        if with_order:
-            rows += [row("P2", f"P2 h {m:g}d", (m, 4.0, 2), (meshes[-1], 4.0, 1))
-                     for m in meshes[:-1]]  # fmt: skip
-    finally:
-        if original_dem is not None:
-            comparison._run_dem = original_dem
+    rows = [row("mesh size", f"h {m:g}d", (m, 4.0, 1), (meshes[-1], 4.0, 1)) for m in meshes]
+    rows += [row("width", f"w {w:g}d", (2.0, w, 1), (2.0, widths[-1], 1)) for w in widths]
+    rows += [row("P2", f"P2 h {m:g}d", (m, 4.0, 2), (meshes[-1], 4.0, 1))
+             for m in meshes[:-1]]  # fmt: skip
     notes = [
         f"punch_2d (packed state, {duration:g} s of heating); `coupling.compare.compare` with "
         f"mesh_size and width in mean diameters d = {diameter * 1e3:g} mm, one DEM run shared "
@@ -495,10 +474,6 @@ def knob_fem(size: str, repeats: int) -> Study:
         f"w = {widths[-1]:g} d (mesh 2 d). `DEM-FEM rel L2` is the comparison's own verdict "
         "(relative L2 of θ_FEM − θ_DEM at the end).",
     ]
-    if not with_order:
-        notes.append(
-            "Element order: coupling.compare.compare takes no element_order yet; no P2 rows."
-        )
     return Study("fem", "FEM element size and order, coarse-graining width",
                  "max |θ − θ_finest| at the end [-]", rows, repeats, notes)  # fmt: skip
 
