@@ -50,7 +50,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import append_results, machine, markdown_table  # noqa: E402
+from common import append_results, machine, markdown_table, save_figure  # noqa: E402
 
 from dem import nsgs  # noqa: E402
 from dem._kernels import nsgs as kernels  # noqa: E402
@@ -206,10 +206,7 @@ def plot(curves: dict, taus: np.ndarray, path: Path, note: str) -> None:
         ax.set_title(f"tolerance {tol:g}", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    figure.text(0.01, 0.005, note, fontsize=6)
-    figure.tight_layout(rect=(0, 0.03, 1, 1))
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
+    save_figure(figure, path, note)
 
 
 def main(argv: list[str] | None = None) -> int:

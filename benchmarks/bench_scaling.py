@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import bench_detection  # noqa: E402
-from common import append_results, machine, markdown_table  # noqa: E402
+from common import append_results, machine, markdown_table, save_figure  # noqa: E402
 from mechanics_scenes import scene_of  # noqa: E402
 
 from dem.contacts import SPHERE_SPHERE  # noqa: E402
@@ -193,10 +193,7 @@ def plot(detection: list[dict], steps: list[dict], path: Path, note: str) -> Non
         ax.set_title(title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    figure.text(0.01, 0.005, note, fontsize=6)
-    figure.tight_layout(rect=(0, 0.03, 1, 1))
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
+    save_figure(figure, path, note)
 
 
 def main(argv: list[str] | None = None) -> int:

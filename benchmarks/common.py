@@ -10,7 +10,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["append_results", "compile_times", "machine", "markdown_table"]
+__all__ = ["append_results", "compile_times", "machine", "markdown_table", "save_figure"]
 
 
 def machine(note: str = "") -> str:
@@ -40,6 +40,16 @@ def markdown_table(rows: list[dict]) -> str:
         cells = [f"{v:.4g}" if isinstance(v, float) else str(v) for v in row.values()]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def save_figure(figure, path: Path, note: str, fontsize: float = 6) -> None:
+    """Write a matplotlib figure with its footer (machine, date, repeats: ``note``) and close it."""
+    import matplotlib.pyplot as plt
+
+    figure.text(0.01, 0.005, note, fontsize=fontsize)
+    figure.tight_layout(rect=(0, 0.03, 1, 1))
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
 
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from common import machine, markdown_table
+from common import machine, markdown_table, save_figure
 
 __all__ = ["Study", "pareto_front", "write_study"]
 
@@ -148,11 +148,8 @@ def _plot(study: Study, rows: list[dict], front: np.ndarray, path: Path, date: s
     axes.set_title(study.title, fontsize=10)
     axes.grid(True, which="both", alpha=0.3)
     axes.legend(fontsize=8)
-    figure.text(0.01, 0.005, f"{date}; {where}; {study.repeats} repeat(s), medians; "
+    save_figure(figure, path, f"{date}; {where}; {study.repeats} repeat(s), medians; "
                 "shared machine", fontsize=5.5)  # fmt: skip
-    figure.tight_layout(rect=(0, 0.03, 1, 1))
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
 
 
 def _plottable(row: dict) -> bool:
