@@ -375,11 +375,9 @@ def _baseline(args: argparse.Namespace) -> int:
     from coupling.regression import make_baseline
 
     path = case_path(args.case)
-    overrides = list(args.overrides)
-    if args.smoke:
-        overrides = [*load_case(path).case.smoke, *overrides]
-    overrides.append("output.vtu=false")
-    name = load_case(path).case.name
+    given = load_case(path)
+    overrides = [*(given.case.smoke if args.smoke else []), *args.overrides, "output.vtu=false"]
+    name = given.case.name
 
     def run(extra):
         return compare(load_case(path, extra)).metrics

@@ -489,13 +489,13 @@ def verdict(metrics: dict, case: Case) -> dict:
     """Each metric of :data:`_CHECKS` against the tolerance of the case's ``[compare]``
     section: ``{"passed": all passed, "checks": [{name, value, tolerance, passed, meaning}]}``.
     A metric that could not be computed (None: no heat reached anything) fails."""
+    from coupling.regression import metric_value
+
     checks = []
     for name, path, key, meaning in _CHECKS:
-        value = metrics
-        for part in path:
-            value = value.get(part) if isinstance(value, dict) else None
+        value = metric_value(metrics, ".".join(path))
         tolerance = getattr(case.compare, key)
-        passed = value is not None and np.isfinite(value) and value <= tolerance
+        passed = value is not None and value <= tolerance
         checks.append({"name": name, "metric": ".".join(path), "value": value,
                        "tolerance": tolerance, "key": f"compare.{key}", "passed": bool(passed),
                        "meaning": meaning})  # fmt: skip

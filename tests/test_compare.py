@@ -4,6 +4,7 @@ regression baseline it is checked against."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import meshio
 import numpy as np
@@ -14,7 +15,7 @@ from coupling.cli import EXIT_REGRESSION, main
 from dem.errors import EXIT_INPUT_ERROR
 
 FLAGSHIP = CASES_DIR / "punch_2d.toml"
-BASELINE = __import__("pathlib").Path(__file__).parent / "data" / "baselines" / "punch_2d_smoke.json"
+BASELINE = Path(__file__).parent / "data" / "baselines" / "punch_2d_smoke.json"
 
 
 @pytest.fixture(scope="module")
