@@ -127,7 +127,7 @@ def knob_thermal_chain(size: str, repeats: int) -> Study:
 
         def run(integrator=integrator, dt=dt, parameters=parameters):
             scene.bodies.temperature[:] = T_COLD
-            network._factor = None  # time the factorisation too (the solve caches it)
+            network.forget_factorisation()  # time the factorisation too (the solve caches it)
             stepper = ThermalStepper(scene, parameters, walls, None, T_COLD)
             steps = math.ceil(t_end / dt - 1e-9)
             for k in range(steps):
@@ -179,7 +179,7 @@ def copy_of(simulation):
     """A deep copy of a simulation (its network's SuperLU factor, which cannot be copied,
     dropped first: it is refactorised on the next solve)."""
     if simulation.heat is not None and simulation.heat.network is not None:
-        simulation.heat.network._factor = None
+        simulation.heat.network.forget_factorisation()
     return copy.deepcopy(simulation)
 
 
@@ -187,7 +187,7 @@ def heat_frozen_from(simulation, integrator: str, dt: float, duration: float, sa
     """A copy of a pressed simulation, heated for ``duration`` over its frozen network with
     the given integrator and step; returns (wall time [s], θ (N,), steps, substeps)."""
     sim = copy_of(simulation)
-    network = sim.heat.freeze(sim._average_force())
+    network = sim.heat.freeze(sim.average_force())
     old = sim.heat.stepper
     stepper = ThermalStepper(sim.scene, ThermalParameters(integrator, safety=safety),
                              old.wall_schedules, old.punch_schedule, old.air_temperature)  # fmt: skip
@@ -209,7 +209,7 @@ def knob_thermal_punch(size: str, repeats: int) -> Study:
     _, theta_check, _, _ = heat_frozen_from(
         simulation, "crank_nicolson", 2 * reference_dt, duration
     )
-    network = copy_of(simulation).heat.freeze(simulation._average_force())
+    network = copy_of(simulation).heat.freeze(simulation.average_force())
     limit = network.explicit_limit()
     rows = [{"group": "reference", "setting": f"CN {reference_dt:g} s", "dt [s]": reference_dt,
              "time": float("nan"), "error": 0.0, "reference": True}]  # fmt: skip
@@ -265,7 +265,7 @@ def knob_nsgs(size: str, repeats: int) -> Study:
             simulation = punched(overrides)
             samples.append(simulation.phases[-1].wall_time)
         phase = simulation.phases[-1]
-        force = simulation._average_force()
+        force = simulation.average_force()
         keys = simulation.scene.candidates.keys()
         _, theta, _, _ = heat_frozen_from(simulation, "backward_euler", 0.5, heating)
         return (
@@ -487,7 +487,7 @@ def knob_freeze(size: str, repeats: int) -> Study:
     for _ in range(coupled_repeats):
         sim = copy_of(simulation)
         sim.heat.place_probes()
-        sim._start_heat_outputs()
+        sim.start_heat_outputs()
         phase = sim.advance("heating", drive_punch=True, limit=duration, heat=True,
                             until_rest=False)  # fmt: skip
         coupled_times.append(phase.wall_time)
@@ -502,7 +502,7 @@ def knob_freeze(size: str, repeats: int) -> Study:
             sim = copy_of(simulation)
             sim.case = replace(sim.case, heat=replace(sim.case.heat, dt=dt))
             sim.heat.place_probes()
-            sim._start_heat_outputs()
+            sim.start_heat_outputs()
             samples.append(sim.heat_frozen(duration).wall_time)
         theta = (sim.scene.bodies.temperature - T_COLD) / (T_HOT - T_COLD)
         rows.append({"group": "frozen", "setting": f"frozen {dt:g} s", "dt [s]": dt,

@@ -44,6 +44,10 @@ STATUS_SLIP = 2
 STATUS_NAMES = ("no contact", "stick", "slip")
 
 
+#: The array fields of a :class:`CandidateTable`, in their declaration order.
+_ARRAY_FIELDS = ("kind", "candidate", "antagonist", "gap", "normal", "point", "impulse", "status")
+
+
 def _empty(shape: tuple[int, ...], dtype: type) -> np.ndarray:
     return np.zeros(shape, dtype=dtype)
 
@@ -89,6 +93,12 @@ class CandidateTable:
         for name, (shape, dtype) in defaults.items():
             if getattr(self, name) is None:
                 setattr(self, name, _empty(shape, dtype))
+
+    def copy(self) -> CandidateTable:
+        """A deep copy (every array copied)."""
+        return CandidateTable(
+            self.dim, **{name: getattr(self, name).copy() for name in _ARRAY_FIELDS}
+        )
 
     @property
     def count(self) -> int:

@@ -200,6 +200,44 @@ class HeatModel:
         self._frozen_force = normal_force
         return self.build_network(normal_force)
 
+    @property
+    def frozen_force(self) -> np.ndarray:
+        """The normal force per candidate the network was frozen under [N] (empty before)."""
+        return self._frozen_force
+
+    # ------------------------------------------------------------------ restarts
+    def state(self) -> dict:
+        """What a bitwise restart needs: the stepper's :meth:`~dem.thermal.ThermalStepper.state`,
+        the probes, the frozen force and the steps since the radiation was last linearised,
+        and the network's conductances (the same conductances on the same table give the same
+        matrix, bitwise). Plain values and arrays (copies)."""
+        network = self.network
+        return {
+            "stepper": self.stepper.state(),
+            "probes": dict(self.probes),
+            "radiation_age": self._radiation_age,
+            "frozen_force": self._frozen_force.copy(),
+            "network": None
+            if network is None
+            else {"conductance": network.conductance.copy(), "radiation": network.radiation.copy()},
+        }
+
+    def restore(self, state: dict) -> None:
+        """Continue from :meth:`state` (the temperatures are restored with the scene); the
+        network's factorisation is rebuilt at its first solve."""
+        self.stepper.restore(state["stepper"])
+        self.probes = {name: int(index) for name, index in state["probes"].items()}
+        self._radiation_age = int(state["radiation_age"])
+        self._frozen_force = np.asarray(state["frozen_force"], dtype=np.float64).copy()
+        network = state["network"]
+        self.network = None
+        if network is not None:
+            self.network = HeatNetwork(
+                self.scene, np.asarray(network["conductance"], dtype=np.float64),
+                self.air_conductance, np.asarray(network["radiation"], dtype=np.float64),
+                self.adiabatic,
+            )  # fmt: skip
+
     # ------------------------------------------------------------------ outputs
     def punch_heat_flow(self) -> float:
         """Heat flow from the punch into the bed now [W] (conduction and radiation)."""

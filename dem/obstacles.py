@@ -15,7 +15,7 @@ Punch
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -63,6 +63,16 @@ class Walls:
     @property
     def count(self) -> int:
         return len(self.names)
+
+    def copy(self) -> Walls:
+        """A deep copy (every array copied)."""
+        return replace(
+            self,
+            normal=self.normal.copy(),
+            offset=self.offset.copy(),
+            material=self.material.copy(),
+            temperature=self.temperature.copy(),
+        )
 
 
 def box_walls(extent: np.ndarray, material: int, temperature: float) -> Walls:
@@ -140,6 +150,12 @@ class Punch:
     mass: float
     drive: PunchDrive
     surface_reference: float
+
+    def copy(self) -> Punch:
+        """A deep copy (every array copied; the drive is immutable and shared)."""
+        return replace(
+            self, centre=self.centre.copy(), half=self.half.copy(), velocity=self.velocity.copy()
+        )
 
     @property
     def face_height(self) -> float:

@@ -53,6 +53,25 @@ class Scene:
         if self.candidates is None:
             self.candidates = CandidateTable(self.dim)
 
+    def copy(self) -> Scene:
+        """A deep copy: bodies, walls, punch and candidate table copied array by array (the
+        material table is immutable and shared), the same clock. Writing the copy never
+        changes this scene; the simulation keeps one of the state before each step as the
+        last good state of a blow-up."""
+        return Scene(
+            dim=self.dim,
+            box=self.box.copy(),
+            gravity=self.gravity.copy(),
+            bodies=self.bodies.copy(),
+            materials=self.materials,
+            walls=self.walls.copy(),
+            punch=None if self.punch is None else self.punch.copy(),
+            air_temperature=self.air_temperature,
+            candidates=self.candidates.copy(),
+            time=self.time,
+            step=self.step,
+        )
+
     def bed_top(self) -> float:
         """Height of the highest particle surface [m] (0 for an empty scene)."""
         if self.bodies.count == 0:

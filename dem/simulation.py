@@ -35,8 +35,8 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numba
@@ -44,7 +44,6 @@ import numpy as np
 
 from cases.loader import Case, load_case
 from dem.build import surface_under
-from dem.contacts import CandidateTable
 from dem.detection import Detector
 from dem.errors import InputError, RunError
 from dem.heating import HeatModel
@@ -53,11 +52,10 @@ from dem.io.log import DEFAULT_COLUMNS, StepLog
 from dem.io.state import write_state
 from dem.io.vtk import VtkSeriesWriter, write_pvd
 from dem.nscd import NscdParameters, StepReport, nscd_step
-from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY, Punch
+from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
 from dem.progress import Progress
 from dem.rundir import RunDirectory, package_versions
 from dem.scene import Scene
-from dem.thermal import HeatNetwork
 
 __all__ = ["PhaseSummary", "Simulation", "kinetic_energy"]
 
@@ -76,6 +74,8 @@ DEFAULT_CHECKPOINT_EVERY = 600.0
 STAGES = ("start", "deposition", "punching", "heating", "finishing", "done")
 #: Case keys that may differ between a run and its resumption (they change no result).
 RESUMABLE_CHANGES = ("run.progress_interval", "run.checkpoint_every")
+#: The methods an observer may define (Simulation.add_observer).
+OBSERVER_EVENTS = ("on_step", "on_heat_output", "on_freeze", "on_clean_point")
 
 
 def kinetic_energy(scene: Scene) -> float:
@@ -130,15 +130,15 @@ class Simulation:
     case : the validated case
     scene : its scene (:func:`dem.build.build_scene`)
     run_dir : where outputs go; None runs without writing anything (tests)
+    observers : objects told what the run does (see :meth:`add_observer`)
 
     Attributes
     ----------
     stage : the stage the run is in, one of :data:`STAGES`
     checkpoint_every : wall time between periodic checkpoints [s] (0: none); from
         ``run.checkpoint_every``, :data:`DEFAULT_CHECKPOINT_EVERY` when the case has no such key
-    on_clean_point : None, or a function called with the simulation at every clean point
-        (between two steps, between two stages) before the checkpoint and stop checks: a
-        hook for tests and tools (raising KeyboardInterrupt there is a clean Ctrl-C)
+    heat_outputs : one entry per heat output, the heat.csv row with the particle
+        temperatures [K] under ``"temperature"``
     """
 
     def __init__(
@@ -146,6 +146,7 @@ class Simulation:
         case: Case,
         scene: Scene,
         run_dir: RunDirectory | None = None,
+        observers: Iterable[object] = (),
         *,
         _checkpoint: Checkpoint | None = None,
     ) -> None:
@@ -201,7 +202,9 @@ class Simulation:
         self.checkpoint_every = float(
             getattr(case.run, "checkpoint_every", DEFAULT_CHECKPOINT_EVERY)
         )
-        self.on_clean_point: Callable[[Simulation], None] | None = None
+        self._observers: dict[str, list[Callable]] = {event: [] for event in OBSERVER_EVENTS}
+        for observer in observers:
+            self.add_observer(observer)
         self.checkpoints = 0  # written by this process
         self._last_checkpoint = time.perf_counter()
         self._stop_requested = False
@@ -209,6 +212,33 @@ class Simulation:
         self._bar: Progress | None = None
         if _checkpoint is not None:
             self._restore(_checkpoint)
+
+    def add_observer(self, observer: object) -> None:
+        """Tell ``observer`` what the run does, through whichever of these methods it has
+        (the others are skipped):
+
+        * ``on_step(simulation, report, phase)`` after each NSCD step that passed the blow-up
+          checks, its row logged, its heat advanced and its frame written
+          (``report``: :class:`dem.nscd.StepReport`, ``phase``: the phase's name);
+        * ``on_heat_output(simulation, row)`` at each heat output, with the entry just
+          appended to :attr:`heat_outputs` (the heat.csv row and ``"temperature"`` [K]);
+        * ``on_freeze(simulation, network)`` right after the frozen heat network is built:
+          ``simulation.scene`` is then the state of the freeze, ``network.conductance`` and
+          ``network.radiation`` [W/K] are per row of ``simulation.scene.candidates``;
+        * ``on_clean_point(simulation)`` at every clean point (between two steps, between two
+          stages), before the stop and checkpoint checks; raising KeyboardInterrupt there is
+          a clean Ctrl-C.
+
+        Observers are called in the order they were added; they must not change the scene.
+        """
+        for event in OBSERVER_EVENTS:
+            method = getattr(observer, event, None)
+            if method is not None:
+                self._observers[event].append(method)
+
+    def _notify(self, event: str, *args) -> None:
+        for method in self._observers[event]:
+            method(self, *args)
 
     # ------------------------------------------------------------------ resuming
     @classmethod
@@ -377,7 +407,7 @@ class Simulation:
                 frozen = case.heat.freeze and self._punch_at_rest
                 if self._loop is None:
                     self.heat.place_probes()
-                    self._start_heat_outputs()
+                    self.start_heat_outputs()
                     if frozen:
                         self._info(
                             "mechanics frozen at t = %.4g s: the bed is at rest; heat alone from here",
@@ -435,7 +465,8 @@ class Simulation:
         """Advance the heat alone over the frozen network for ``duration`` [s] (phase 3)."""
         summary, loop, fresh = self._open_loop("heating (frozen)")
         if fresh:
-            self.heat.freeze(self._average_force())
+            network = self.heat.freeze(self.average_force())
+            self._notify("on_freeze", network)
         dt = self.case.heat.dt
         steps = math.ceil(duration / dt - 1e-9)
         bar = self._open_bar("heating", duration, start=summary.simulated_time)
@@ -487,16 +518,19 @@ class Simulation:
         if self._heating and self.heat.stepper.time >= self._next_heat_output - 1e-9:
             self._heat_output()
 
-    def _average_force(self) -> np.ndarray:
-        """Mean contact force per candidate over the recorded steps with the current table."""
+    def average_force(self) -> np.ndarray:
+        """Mean normal contact force per candidate of the current table [N] over the
+        recorded steps with that table (the frozen network's forces); the last step's when
+        none was recorded."""
         keys = self.scene.candidates.keys().tobytes()
         same = [force for table_keys, force in self._forces if table_keys == keys]
         if not same:
             return self.scene.candidates.impulse[:, 0] / self.parameters.dt
         return np.mean(same, axis=0)
 
-    def _start_heat_outputs(self) -> None:
-        """The heating's outputs: now, then every ``heat.output_interval``."""
+    def start_heat_outputs(self) -> None:
+        """Start the heating's outputs (heat.csv, :attr:`heat_outputs`, state and VTU
+        frames): one now, then every ``heat.output_interval`` of heat time."""
         self._heating = True
         self._next_heat_output = self.heat.stepper.time
         if self.run_dir is not None:
@@ -508,8 +542,10 @@ class Simulation:
         row = self.heat.row()
         if self.heat_log is not None:
             self.heat_log.write(row)
-        self.heat_outputs.append({**row, "temperature": self.scene.bodies.temperature.copy()})
+        entry = {**row, "temperature": self.scene.bodies.temperature.copy()}
+        self.heat_outputs.append(entry)
         self._write_frame(heat_output=True)
+        self._notify("on_heat_output", entry)
 
     def place_punch(self) -> None:
         """Put the punch ``clearance`` above the bed's surface under it, at rest, and take
@@ -551,7 +587,7 @@ class Simulation:
         )
         for k in range(loop.done, max_steps):
             self._clean_point()
-            snapshot = self._snapshot()
+            snapshot = self.scene.copy()
             report = nscd_step(self.scene, self.detector, parameters)
             self.last_report = report
             self._check_blow_up(report, snapshot, name)
@@ -574,6 +610,7 @@ class Simulation:
                 self._write_frame()
             if report.reach > REACH_LIMIT:
                 self._grow_skin(report)
+            self._notify("on_step", report, name)
             specific_energy = self._kinetic_energy_with_punch() / self.total_mass
             arrived = not drive_punch or self._punch_arrived()
             calm = (
@@ -619,8 +656,7 @@ class Simulation:
         """Between two steps or two stages, where everything agrees: the hook, then a
         requested stop (Ctrl-C), then the periodic (or a forced) checkpoint."""
         self._clean = True
-        if self.on_clean_point is not None:
-            self.on_clean_point(self)
+        self._notify("on_clean_point")
         if self._stop_requested:
             raise KeyboardInterrupt
         if self.run_dir is not None and (
@@ -703,19 +739,17 @@ class Simulation:
                 [output["temperature"] for output in self.heat_outputs]
             )
         if self.heat is not None:
-            heat = self.heat
-            stepper = heat.stepper.state()
+            heat = self.heat.state()
+            stepper, network = heat["stepper"], heat["network"]
             meta["heat"] = {
                 "stepper": {key: value for key, value in stepper.items() if key != "initial"},
-                "probes": heat.probes,
-                # HeatModel keeps these two privately (dem/heating.py); a restart needs them.
-                "radiation_age": heat._radiation_age,
-                "network": heat.network is not None,
+                "probes": heat["probes"],
+                "radiation_age": heat["radiation_age"],
+                "network": network is not None,
             }
-            arrays["heat"] = {"initial": stepper["initial"], "frozen_force": heat._frozen_force}
-            if heat.network is not None:
-                arrays["heat"]["conductance"] = heat.network.conductance
-                arrays["heat"]["radiation"] = heat.network.radiation
+            arrays["heat"] = {"initial": stepper["initial"], "frozen_force": heat["frozen_force"]}
+            if network is not None:
+                arrays["heat"] |= network
         return meta, arrays
 
     def _restore(self, checkpoint: Checkpoint) -> None:
@@ -763,18 +797,15 @@ class Simulation:
             for k, row in enumerate(meta["heat_outputs"])
         ]
         if self.heat is not None and "heat" in meta:
-            heat, record, saved = self.heat, meta["heat"], arrays["heat"]
-            heat.stepper.restore({**record["stepper"], "initial": saved["initial"]})
-            heat.probes = {name: int(index) for name, index in record["probes"].items()}
-            heat._radiation_age = int(record["radiation_age"])
-            heat._frozen_force = np.asarray(saved["frozen_force"], dtype=np.float64)
+            record, saved = meta["heat"], arrays["heat"]
+            network = None
             if record["network"]:
-                # The same conductances on the same table give the same matrix, bitwise;
-                # the factorisation is rebuilt at the first step.
-                heat.network = HeatNetwork(
-                    self.scene, np.asarray(saved["conductance"]), heat.air_conductance,
-                    np.asarray(saved["radiation"]), heat.adiabatic,
-                )  # fmt: skip
+                network = {"conductance": saved["conductance"], "radiation": saved["radiation"]}
+            self.heat.restore({
+                "stepper": {**record["stepper"], "initial": saved["initial"]},
+                "probes": record["probes"], "radiation_age": record["radiation_age"],
+                "frozen_force": saved["frozen_force"], "network": network,
+            })  # fmt: skip
         if self.run_dir is not None:
             self._restore_outputs(meta["outputs"], checkpoint)
         self._info(
@@ -981,20 +1012,9 @@ class Simulation:
         )
 
     def _snapshot(self) -> Scene:
-        scene = self.scene
-        return Scene(
-            dim=scene.dim,
-            box=scene.box,
-            gravity=scene.gravity,
-            bodies=scene.bodies.copy(),
-            materials=scene.materials,
-            walls=scene.walls,
-            punch=None if scene.punch is None else _copy_punch(scene.punch),
-            air_temperature=scene.air_temperature,
-            candidates=_copy_table(scene.candidates),
-            time=scene.time,
-            step=scene.step,
-        )
+        # Kept for coupling/compare.py until it captures the freeze with an on_freeze
+        # observer and Scene.copy(); nothing here calls it.
+        return self.scene.copy()
 
     def _grow_skin(self, report: StepReport) -> None:
         travel = 0.5 * report.reach * self.detector.threshold  # the fastest particle's step [m]
@@ -1094,31 +1114,6 @@ def _changed_fraction(current: np.ndarray, previous: np.ndarray | None) -> float
         return 1.0
     changed = np.setxor1d(current, previous, assume_unique=True).size
     return changed / max(current.size, previous.size, 1)
-
-
-def _copy_punch(punch: Punch) -> Punch:
-    return replace(
-        punch, centre=punch.centre.copy(), half=punch.half.copy(), velocity=punch.velocity.copy()
-    )
-
-
-def _copy_table(table: CandidateTable) -> CandidateTable:
-    return CandidateTable(
-        table.dim,
-        **{
-            name: getattr(table, name).copy()
-            for name in (
-                "kind",
-                "candidate",
-                "antagonist",
-                "gap",
-                "normal",
-                "point",
-                "impulse",
-                "status",
-            )
-        },
-    )
 
 
 def _report_record(report: StepReport) -> dict:

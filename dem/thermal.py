@@ -232,6 +232,11 @@ class HeatNetwork:
             limits = np.where(self.diagonal > 0, self.capacity / self.diagonal, np.inf)
         return float(limits.min()) if limits.size else np.inf
 
+    def forget_factorisation(self) -> None:
+        """Drop the cached factorisation: the next :meth:`solve` factorises again (to time
+        it, or to deep-copy the network: a SuperLU object cannot be copied)."""
+        self._factor = None
+
     def solve(self, dt: float, weight: float, rhs: np.ndarray) -> np.ndarray:
         """Solve (C/Δt + weight·A) x = rhs, factorising once per (Δt, weight)."""
         if self._factor is None or self._factor[0] != dt or self._factor[1] != weight:

@@ -15,6 +15,7 @@ import shutil
 import tempfile
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -64,9 +65,14 @@ def start_run(case, path: Path) -> Simulation:
     return Simulation(case, build_scene(case), RunDirectory(path, case))
 
 
-def stop_at(phase: str | None, steps: int, stage: str | None = None):
-    """A clean-point hook raising KeyboardInterrupt ``steps`` steps into ``phase`` (or, with
-    ``phase`` None, on entering ``stage``)."""
+def at_clean_points(function) -> SimpleNamespace:
+    """An observer calling ``function(simulation)`` at every clean point."""
+    return SimpleNamespace(on_clean_point=function)
+
+
+def stop_at(phase: str | None, steps: int, stage: str | None = None) -> SimpleNamespace:
+    """An observer raising KeyboardInterrupt at the clean point ``steps`` steps into
+    ``phase`` (or, with ``phase`` None, on entering ``stage``)."""
 
     def hook(simulation: Simulation) -> None:
         at_stage, loop, done = simulation.where
@@ -75,7 +81,7 @@ def stop_at(phase: str | None, steps: int, stage: str | None = None):
         ):
             raise KeyboardInterrupt
 
-    return hook
+    return at_clean_points(hook)
 
 
 def resume_to_end(path: Path) -> Simulation:

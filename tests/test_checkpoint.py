@@ -38,7 +38,7 @@ def stop_and_resume(case, path, *stops):
     """Run, stopping at each of ``stops`` ((phase, steps, stage) hooks) and resuming."""
     simulation = start_run(case, path)
     for phase, steps, stage in stops:
-        simulation.on_clean_point = stop_at(phase, steps, stage)
+        simulation.add_observer(stop_at(phase, steps, stage))
         with pytest.raises(KeyboardInterrupt):
             simulation.run()
         simulation.run_dir.close()
@@ -118,7 +118,7 @@ def test_a_checkpoint_at_every_step_changes_nothing(straight, tmp_path):
 
 def test_the_checkpoint_holds_where_the_run_is(tmp_path):
     simulation = start_run(small_case(), tmp_path / "run")
-    simulation.on_clean_point = stop_at("punching", 30, None)
+    simulation.add_observer(stop_at("punching", 30, None))
     with pytest.raises(KeyboardInterrupt):
         simulation.run()
     simulation.run_dir.close()

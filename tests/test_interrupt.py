@@ -13,7 +13,13 @@ import signal
 import checkpoint_runs
 import numpy as np
 import pytest
-from checkpoint_runs import assert_consistent, assert_same_run, small_case, start_run
+from checkpoint_runs import (
+    assert_consistent,
+    assert_same_run,
+    at_clean_points,
+    small_case,
+    start_run,
+)
 
 import dem.simulation
 from dem.io.checkpoint import read_checkpoint
@@ -72,7 +78,7 @@ def test_a_second_ctrl_c_stops_inside_the_step_and_the_last_checkpoint_is_kept(
         if sim.scene.step == 150:
             sim.write_checkpoint()
 
-    simulation.on_clean_point = checkpoint_at_150
+    simulation.add_observer(at_clean_points(checkpoint_at_150))
     signal_at(monkeypatch, 181, count=2)  # the second raises at once, before step 181
     with pytest.raises(KeyboardInterrupt):
         simulation.run()
@@ -101,7 +107,7 @@ def test_ctrl_c_in_the_frozen_heating(monkeypatch, tmp_path):
         if sim.where[1:] == ("heating (frozen)", 4):
             signal.raise_signal(signal.SIGINT)
 
-    simulation.on_clean_point = interrupt
+    simulation.add_observer(at_clean_points(interrupt))
     with pytest.raises(KeyboardInterrupt):
         simulation.run()
     simulation.run_dir.close()
