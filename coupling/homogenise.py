@@ -28,12 +28,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse.linalg import spsolve
 
+# The virtual experiment lives in coupling.virtual; its entry point stays importable here.
+from coupling.virtual import virtual_conductivity
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
 from dem.errors import InputError
 from dem.scene import Scene
-from dem.thermal import HeatNetwork
 
 __all__ = [
     "BoundaryConductance",
@@ -337,45 +337,3 @@ def boundary_conductance(
     if not inverse > 0:
         return BoundaryConductance(name, total, area, offset, np.inf, True)
     return BoundaryConductance(name, total, area, offset, 1.0 / inverse, False)
-
-
-def virtual_conductivity(
-    scene: Scene,
-    conductance: np.ndarray,
-    axis: int = 0,
-    interior: tuple[float, float] = (0.25, 0.75),
-) -> float:
-    """The packing's effective conductivity along ``axis`` measured by a DEM experiment.
-
-    The two walls normal to ``axis`` are held at 1 K and 0 K, the others adiabatic, no
-    convection; the steady temperatures solve A T = b on the contact network; the heat
-    flow Q through the hot wall and the temperature gradient fitted over the particles in
-    the ``interior`` fraction of the sample (away from the wall contact resistances) give
-    K = (Q / cross-section) / (−dT/dx) — a sheet conductance [W/K] in 2D (cross-section a
-    length), a conductivity [W/(m·K)] in 3D. The cross-section is the packing's extent
-    across the flow (centres' span plus a mean diameter on each other axis).
-    """
-    table = scene.candidates
-    bodies = scene.bodies
-    walls = scene.walls
-    low, high = 2 * axis, 2 * axis + 1  # dem.obstacles.box_walls: the low then the high wall
-    adiabatic = np.ones(walls.count, dtype=bool)
-    adiabatic[[low, high]] = False
-    network = HeatNetwork(scene, conductance, np.zeros(bodies.count), adiabatic_walls=adiabatic)
-    wall_temperature = np.zeros(walls.count)
-    wall_temperature[low] = 1.0
-    reservoir = network.reservoir_temperature(wall_temperature, np.nan)
-    b = network.source(reservoir, 0.0)
-    temperature = spsolve(network.matrix.tocsc(), b)
-    hot = (table.kind == SPHERE_WALL) & (table.antagonist == low)
-    flow = float(np.sum(network.conductance[hot] * (1.0 - temperature[table.candidate[hot]])))
-    x = bodies.position[:, axis]
-    extent = scene.box[axis]
-    inside = (x > interior[0] * extent) & (x < interior[1] * extent)
-    slope = np.polyfit(x[inside], temperature[inside], 1)[0]
-    # The sample's cross-section: its extent across the flow (the packing may not fill the box).
-    diameter = 2.0 * float(bodies.radius.mean())
-    section = float(
-        np.prod([np.ptp(bodies.position[:, a]) + diameter for a in range(scene.dim) if a != axis])
-    )
-    return flow / section / -slope
