@@ -9,7 +9,9 @@ Scalar fields (capacity C, convection h_a, air temperature T_a, source s) may be
 - a number (uniform);
 - an array of shape (n_elements,): constant per element;
 - a callable ``f(x)`` of the quadrature points ``x``, shape (dim, n_elements, n_points) [m],
-  returning an array broadcastable to (n_elements, n_points).
+  returning an array broadcastable to (n_elements, n_points); ``f(x, t)``, the convention
+  of every function of the package (:mod:`fem_reference.boundary`), is accepted too and
+  called with t = 0 (coefficients are constant in time: the matrices are assembled once).
 
 The conductivity K may be given as
 
@@ -32,6 +34,7 @@ from numbers import Real
 import numpy as np
 
 from dem.errors import InputError
+from fem_reference.boundary import call_field
 
 __all__ = ["ScalarField", "TensorField", "conductivity_at_points", "scalar_at_points"]
 
@@ -72,7 +75,7 @@ def scalar_at_points(
     """
     n_elements, n_points = basis.nelems, basis.X.shape[-1]
     if callable(field):
-        value = np.asarray(field(basis.global_coordinates().get(0)), dtype=np.float64)
+        value = np.asarray(call_field(field, basis.global_coordinates().get(0)), dtype=np.float64)
         try:
             value = np.broadcast_to(value, (n_elements, n_points))
         except ValueError:
@@ -110,7 +113,7 @@ def conductivity_at_points(field: TensorField, basis, name: str = "conductivity"
     dim = basis.mesh.dim()
     n_elements, n_points = basis.nelems, basis.X.shape[-1]
     if callable(field):
-        value = np.asarray(field(basis.global_coordinates().get(0)), dtype=np.float64)
+        value = np.asarray(call_field(field, basis.global_coordinates().get(0)), dtype=np.float64)
         if value.ndim == 2 or value.ndim == 0:  # an isotropic scalar field
             value = _isotropic(np.broadcast_to(value, (n_elements, n_points)), dim)
         elif value.shape[:2] != (dim, dim):

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from dem.errors import InputError
-from dem.obstacles import PUNCH_CYLINDER
+from fem_reference.bed import PUNCH_CYLINDER, BedState, bed_state
 from fem_reference.meshing import check_mesh_size, gmsh_session, load_mesh, write_mesh
 
 __all__ = ["BED", "FREE_SURFACE", "PUNCH", "PunchMesh", "free_surface", "punch_geometry"]
@@ -85,16 +85,7 @@ class PunchMesh:
         return tuple(sorted(self.mesh.boundaries))
 
 
-def _footprint_mask(scene, horizontal: np.ndarray) -> np.ndarray:
-    """Which horizontal positions (n, dim−1) lie inside the punch footprint."""
-    punch = scene.punch
-    offset = horizontal - punch.centre[:-1]
-    if punch.shape == PUNCH_CYLINDER:
-        return np.linalg.norm(offset, axis=1) < punch.half[0]
-    return np.all(np.abs(offset) < punch.half[:-1], axis=1)
-
-
-def _check_inputs(case, scene) -> None:
+def _check_inputs(case, scene: BedState) -> None:
     if scene.dim != case.dim:
         raise InputError("state", f"{scene.dim}D", f"the case is {case.dim}D")
     box = np.asarray(case.box.size, dtype=np.float64)
@@ -114,11 +105,10 @@ def _check_inputs(case, scene) -> None:
     low, high = punch.bounds()
     if np.any(low[:-1] <= 0.0) or np.any(high[:-1] >= scene.box[:-1]):
         raise InputError("punch", low.tolist(), "the footprint must lie strictly inside the box")
-    bodies = scene.bodies
-    under = _footprint_mask(scene, bodies.position[:, :-1])
+    under = punch.footprint(scene.position[:, :-1])
     if not under.any():
         raise InputError("punch", punch.centre.tolist(), "no particle lies under the punch")
-    tops = bodies.position[:, -1] + bodies.radius
+    tops = scene.position[:, -1] + scene.radius
     gap = punch.face_height - float(tops[under].max())
     if gap > case.detection.alert_distance:
         raise InputError(
@@ -130,13 +120,12 @@ def _check_inputs(case, scene) -> None:
         raise InputError("punch", punch.face_height, "the face is at or below the floor")
 
 
-def _station_heights(scene, stations: np.ndarray, spacing: float) -> np.ndarray:
+def _station_heights(scene: BedState, stations: np.ndarray, spacing: float) -> np.ndarray:
     """Highest particle top near each station (n, dim−1), NaN where there is none."""
-    bodies = scene.bodies
-    horizontal = bodies.position[:, :-1]
-    keep = ~_footprint_mask(scene, horizontal)
+    horizontal = scene.position[:, :-1]
+    keep = ~scene.punch.footprint(horizontal)
     horizontal = horizontal[keep]
-    tops = (bodies.position[:, -1] + bodies.radius)[keep]
+    tops = (scene.position[:, -1] + scene.radius)[keep]
     heights = np.full(stations.shape[0], -np.inf)
     for start in range(0, stations.shape[0], 256):  # chunks: stations × particles booleans
         chunk = stations[start : start + 256]
@@ -154,7 +143,8 @@ def free_surface(case, scene, spacing: float | None = None) -> np.ndarray:
     Parameters
     ----------
     case : cases.Case
-    scene : dem.scene.Scene           the DEM state, with the punch pressed in
+    scene : dem.scene.Scene or BedState
+        The DEM state, with the punch pressed in (a file: :func:`~fem_reference.bed.read_bed_state`).
     spacing : float, optional         station spacing [m]; default 2·particles.radius_max
 
     Returns
@@ -163,6 +153,7 @@ def free_surface(case, scene, spacing: float | None = None) -> np.ndarray:
         2D: (n, 2) rows (x, s) [m], x increasing from 0 to the box width, with stations on
         both footprint edges; 3D: (n_y, n_x, 3) grid of (x, y, s) [m] over the box floor.
     """
+    scene = bed_state(scene)
     _check_inputs(case, scene)
     spacing = 2.0 * case.particles.radius_max if spacing is None else float(spacing)
     if not (math.isfinite(spacing) and spacing > 0):
@@ -209,7 +200,7 @@ def _harmonic_fill(heights: np.ndarray, known: np.ndarray) -> np.ndarray:
 
 def punch_geometry(
     case,
-    state,
+    scene,
     *,
     mesh_size: float,
     edge_size: float | None = None,
@@ -222,8 +213,9 @@ def punch_geometry(
     ----------
     case : cases.Case
         The case the state belongs to (box, punch width, particle radii, alert distance).
-    state : dem.scene.Scene or path
-        The DEM's final state (or its state file, read with ``dem.io.state.read_state``).
+    scene : dem.scene.Scene or BedState
+        The DEM's final state; a state file is read with
+        :func:`~fem_reference.bed.read_bed_state` first (a path here is an InputError).
     mesh_size : float
         Element size in the bulk [m], > 0.
     edge_size : float, optional
@@ -239,11 +231,7 @@ def punch_geometry(
         ``mesh_size`` / ``edge_size`` non-positive, or far too small for the memory;
         ``state`` / ``punch`` when the state does not fit the case or has no pressed punch.
     """
-    if not hasattr(state, "bodies"):
-        from dem.io.state import read_state  # noqa: PLC0415 (h5py on demand)
-
-        state = read_state(state)
-    scene = state
+    scene = bed_state(scene)
     surface = free_surface(case, scene, spacing)
     dim = scene.dim
     measure = _region_measure(scene, surface)
@@ -397,14 +385,15 @@ def _punch_columns(occ, punch, unit, low, high, face, sky):
 def _classify(gmsh, scene, region, box, low, high, face) -> dict[str, list[int]]:
     """Name every boundary entity of the region: a wall, the punch, or the free surface."""
     dim = scene.dim
-    walls = scene.walls
     parts: dict[str, list[int]] = {}
     for _, tag in gmsh.model.getBoundary(region, combined=True, oriented=False):
         bbox = np.array(gmsh.model.getBoundingBox(dim - 1, tag))
         lower, upper = bbox[:dim], bbox[3 : 3 + dim]
         centre = np.array(gmsh.model.occ.getCenterOfMass(dim - 1, tag))[:dim]
         name = None
-        for wall, normal, offset in zip(walls.names, walls.normal, walls.offset, strict=True):
+        for wall, normal, offset in zip(
+            scene.wall_names, scene.wall_normal, scene.wall_offset, strict=True
+        ):
             axis = int(np.argmax(np.abs(normal)))
             plane = offset / normal[axis] / float(scene.box.max())
             if abs(centre[axis] - plane) < _ON_PLANE and upper[axis] - lower[axis] < 2 * _IN_BOX:

@@ -9,7 +9,7 @@ axisymmetric body) or tetrahedra (3D), and one boundary condition per named boun
 (:mod:`fem_reference.boundary`). After assembly the semi-discrete system is::
 
     M Ṫ + A T = F(t),    A = conduction + convection + Robin,
-                         F = h_a T_a + s + Σ_Robin H·T_r(t) + Σ_flux q(t)
+                         F = h_a T_a + s + Σ_Robin ∫H·T_r(x, t)φ + Σ_flux ∫q(x, t)φ
 
 with imposed temperatures T_D = g(t) eliminated. Time stepping is in
 :mod:`fem_reference.transient`.
@@ -50,10 +50,9 @@ from fem_reference.boundary import (
     BoundaryCondition,
     ImposedFlux,
     ImposedTemperature,
-    ImposedTemperatureField,
     Robin,
     check_conditions,
-    value_at,
+    evaluate,
 )
 from fem_reference.fields import ScalarField, TensorField, conductivity_at_points, scalar_at_points
 from fem_reference.solvers import LinearSolver, SolverOptions
@@ -162,6 +161,7 @@ class HeatProblem:
         self.order = order
         self.axisymmetric = axisymmetric
         self.conditions = dict(boundary_conditions or {})
+        self.conductivity = conductivity  # as given: the probes' flux samples it
         check_conditions(self.conditions, mesh.boundaries or {})
         self.element = element()
         # Exact for the products of two basis functions (degree 2p) and the weight r.
@@ -216,11 +216,12 @@ class HeatProblem:
         self._robin_conductance: dict[str, np.ndarray] = {}
         self._robin_vector: dict[str, np.ndarray] = {}  # ∫_part H φ_i
         self._flux_vector: dict[str, np.ndarray] = {}  # ∫_part φ_i
+        self._boundary_loads: dict[tuple[str, float], np.ndarray] = {}  # the last time's
         self.dirichlet_parts: dict[str, np.ndarray] = {}
         taken = np.zeros(n, dtype=bool)
         for name, condition in self.conditions.items():
             facets = self.mesh.boundaries[name]
-            if isinstance(condition, ImposedTemperature | ImposedTemperatureField):
+            if isinstance(condition, ImposedTemperature):
                 dofs = np.unique(self.basis.get_dofs(facets).all())
                 dofs = dofs[~taken[dofs]]  # first part listed wins a shared DOF
                 taken[dofs] = True
@@ -231,7 +232,7 @@ class HeatProblem:
             weight = forms.measure_weight(facet_basis, self.axisymmetric)
             if isinstance(condition, Robin):
                 conductance = scalar_at_points(
-                    condition.conductance,
+                    condition.conductance,  # f(x) or f(x, t) at t = 0: fields.call_field
                     facet_basis,
                     f"boundary_conditions.{name}.conductance",
                     minimum=0.0,
@@ -262,36 +263,51 @@ class HeatProblem:
     def load(self, time: float) -> np.ndarray:
         """F(t) (n_dofs,) [W]: air, source, Robin reservoirs and imposed fluxes at ``time``."""
         load = self.air_load + self.source_load
-        for name, vector in self._robin_vector.items():
-            reservoir = value_at(
-                self.conditions[name].temperature, time, f"boundary_conditions.{name}.temperature"
-            )
-            load = load + reservoir * vector
-        for name, vector in self._flux_vector.items():
-            flux = value_at(self.conditions[name].flux, time, f"boundary_conditions.{name}.flux")
-            load = load + flux * vector
+        for name in (*self._robin_vector, *self._flux_vector):
+            load = load + self.boundary_load(name, time)
         return load
+
+    def boundary_load(self, name: str, time: float) -> np.ndarray:
+        """The load vector (n_dofs,) [W] of a Robin or flux part at ``time``: ∫ H T_r φ_i or
+        ∫ q φ_i. A number scales the part's assembled vector; a function f(x, t) is
+        evaluated at the facet quadrature points and assembled (kept for the last time
+        asked: a step asks for it twice, for F and for the heat flows)."""
+        condition = self.conditions[name]
+        robin = isinstance(condition, Robin)
+        value = condition.temperature if robin else condition.flux
+        vector = self._robin_vector[name] if robin else self._flux_vector[name]
+        field = f"boundary_conditions.{name}.{'temperature' if robin else 'flux'}"
+        if not callable(value):
+            return evaluate(value, np.zeros((1,)), time, field)[()] * vector
+        key = (name, float(time))
+        if key not in self._boundary_loads:
+            facet_basis = self.facet_bases[name]
+            points = facet_basis.global_coordinates().get(0)  # (d, n_facets, n_points)
+            density = evaluate(value, points, time, field)
+            if robin:
+                density = self._robin_conductance[name] * density
+            stale = [k for k in self._boundary_loads if k[0] == name]
+            for k in stale:
+                del self._boundary_loads[k]
+            self._boundary_loads[key] = forms.boundary_load.assemble(
+                facet_basis,
+                density=density,
+                weight=forms.measure_weight(facet_basis, self.axisymmetric),
+            )
+        return self._boundary_loads[key]
 
     def dirichlet_values(self, time: float) -> np.ndarray:
         """Imposed temperatures at ``time`` [K], in the order of ``dirichlet_dofs``."""
         values = []
         for name, dofs in self.dirichlet_parts.items():
-            condition = self.conditions[name]
-            if isinstance(condition, ImposedTemperatureField):
-                part = np.asarray(
-                    condition.function(self.basis.doflocs[:, dofs], time), dtype=np.float64
+            values.append(
+                evaluate(
+                    self.conditions[name].value,
+                    self.basis.doflocs[:, dofs],
+                    time,
+                    f"boundary_conditions.{name}.temperature",
                 )
-                part = np.broadcast_to(part, dofs.shape)
-                if not np.all(np.isfinite(part)):
-                    raise InputError(
-                        f"boundary_conditions.{name}", "non-finite values", f"at t = {time} s"
-                    )
-            else:
-                part = np.full(
-                    dofs.shape,
-                    value_at(condition.value, time, f"boundary_conditions.{name}.temperature"),
-                )
-            values.append(part)
+            )
         return np.concatenate(values) if values else np.zeros(0)
 
     def heat_rates(
@@ -322,8 +338,7 @@ class HeatProblem:
             elif isinstance(condition, Robin):
                 rates[name] = self.robin_heat_flow(name, temperature, time)
             elif isinstance(condition, ImposedFlux):
-                flux = value_at(condition.flux, time, f"boundary_conditions.{name}.flux")
-                rates[name] = flux * float(self._flux_vector[name].sum())
+                rates[name] = float(self.boundary_load(name, time).sum())
             else:
                 rates[name] = 0.0
         rates[CONVECTION] = float(self.air_load.sum() - self.convection_vector @ temperature)
@@ -332,15 +347,13 @@ class HeatProblem:
 
     def robin_heat_flow(self, name: str, temperature: np.ndarray, time: float) -> float:
         """∫_part H (T_r − T) [W] on the Robin part ``name``: with r_i = ∫_part H φ_i (the
-        part's assembled vector, the same quadrature), T_r Σ r_i − r·T — exact for a field
+        part's assembled vector, the same quadrature) and l_i = ∫_part H T_r φ_i (its load),
+        Σ l_i − r·T (Σ φ_i = 1) — exact for a field
         of the element space, without the facet interpolation a Functional redoes at every
         call (measured on a 27 000-dof P1 strip: 9.2 ms a call before, 0.014 ms now, against
         an 8 ms step)."""
-        reservoir = value_at(
-            self.conditions[name].temperature, time, f"boundary_conditions.{name}.temperature"
-        )
         vector = self._robin_vector[name]
-        return float(reservoir * vector.sum() - vector @ temperature)
+        return float(self.boundary_load(name, time).sum() - vector @ temperature)
 
     def stored_heat(self, temperature: np.ndarray) -> float:
         """∫ C T [J] of the field (in 2D, of the sheet: C is per unit area)."""

@@ -15,8 +15,12 @@ Habits from ENVIRONMENT.md, kept in one place:
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import math
 import os
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from numbers import Real
@@ -45,7 +49,21 @@ BYTES_PER_ELEMENT = {2: 1500, 3: 4000}
 
 @contextmanager
 def gmsh_session(name: str) -> Iterator[object]:
-    """A gmsh session with an empty model ``name``; finalised on exit, error or not."""
+    """A gmsh session with an empty model ``name``; finalised on exit, error or not.
+
+    Yields the ``gmsh`` module (imported on use: it needs system GL libraries), initialised
+    with ``interruptible=False`` (so Ctrl-C stays Python's, and it works outside the main
+    thread) and its terminal output off. gmsh keeps one global state: a second session
+    while one is open raises RuntimeError. Example::
+
+        with gmsh_session("plate") as gmsh:
+            gmsh.model.occ.addRectangle(0, 0, 0, 1, 0.5)
+            gmsh.model.occ.synchronize()
+            gmsh.model.addPhysicalGroup(2, [1], name="plate")
+            gmsh.model.mesh.generate(2)
+            write_mesh(gmsh, "plate.msh", scale=0.1)   # model units of 0.1 m
+        mesh = load_mesh("plate.msh")
+    """
     import gmsh  # noqa: PLC0415 (gmsh needs system GL libraries: import on use)
 
     if gmsh.isInitialized():
@@ -59,8 +77,17 @@ def gmsh_session(name: str) -> Iterator[object]:
         gmsh.finalize()
 
 
-def write_mesh(gmsh, path: Path, scale: float = 1.0) -> Path:
-    """Write the current gmsh mesh to ``path`` as MSH 4.1, coordinates times ``scale``."""
+def write_mesh(gmsh, path: str | Path, scale: float = 1.0) -> Path:
+    """Write the current gmsh mesh to ``path`` as MSH 4.1, coordinates times ``scale``
+    (the geometry built in units of a characteristic length, the file in metres); only
+    the physical groups — the named parts :func:`load_mesh` reads back. Returns the path.
+
+    Parameters
+    ----------
+    gmsh : the module yielded by :func:`gmsh_session`
+    path : target file (its folder is created)
+    scale : factor from model units to metres
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
@@ -77,23 +104,54 @@ def load_mesh(path: str | Path) -> skfem.Mesh:
     (surfaces in 2D) in ``mesh.subdomains`` (element indices); gmsh's bookkeeping keys
     (``gmsh:...``) are dropped.
 
+    Nothing is printed: meshio's blank lines and warnings and scikit-fem's log lines
+    during the read are silenced.
+
     Raises
     ------
     InputError
-        ``mesh`` when the file is missing or holds no triangles or tetrahedra.
+        ``mesh`` when the file is missing, unreadable, or holds no triangles or tetrahedra
+        (a line mesh, a quadrilateral mesh).
     """
     path = Path(path)
     if not path.is_file():
         raise InputError("mesh", str(path), "no such file")
     try:
-        mesh = skfem.Mesh.load(str(path))
-    except (NotImplementedError, ValueError, KeyError) as error:
+        with _silenced():
+            mesh = skfem.Mesh.load(str(path))
+    except (NotImplementedError, ValueError, KeyError, IndexError) as error:
         raise InputError(
             "mesh", str(path), f"not a readable triangle/tetrahedron mesh ({error})"
-        ) from error
+        ) from None
+    if not isinstance(mesh, skfem.MeshTri1 | skfem.MeshTet1):
+        raise InputError(
+            "mesh",
+            str(path),
+            f"holds no triangles or tetrahedra (its highest cells make a {type(mesh).__name__})",
+        )
     boundaries = {k: v for k, v in (mesh.boundaries or {}).items() if not k.startswith("gmsh:")}
     subdomains = {k: v for k, v in (mesh.subdomains or {}).items() if not k.startswith("gmsh:")}
     return type(mesh)(mesh.p, mesh.t, boundaries or None, subdomains or None)
+
+
+@contextmanager
+def _silenced() -> Iterator[None]:
+    """meshio prints a blank line (and its warnings) on every read, scikit-fem logs
+    "Failure to parse tags" for meshes it then refuses: neither is the caller's business —
+    what matters is raised as an InputError."""
+    logger = logging.getLogger("skfem")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        with (
+            contextlib.redirect_stdout(io.StringIO()),
+            contextlib.redirect_stderr(io.StringIO()),
+            warnings.catch_warnings(),
+        ):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        logger.setLevel(level)
 
 
 def available_memory() -> int:

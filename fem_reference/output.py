@@ -7,12 +7,17 @@ Points are 3D in the files (a zero z column in 2D: meshio warns otherwise; in an
 axisymmetric model the columns are r, z, 0).
 
 Probes evaluate the finite-element field at arbitrary points — probe positions, particle
-centres — through the basis functions of the element holding each point.
+centres — through the basis functions of the element holding each point, and its
+gradient ∇T [K/m] and heat flux density −K∇T (W/m² in 3D and axisymmetric models, W/m in
+2D) through their gradients. The gradient of a P1 field is constant per element and
+jumps across faces: at a point on a face it is the gradient of one of the elements
+sharing it.
 """
 
 from __future__ import annotations
 
 import contextlib
+from numbers import Real
 from pathlib import Path
 
 import meshio
@@ -20,8 +25,9 @@ import numpy as np
 from meshio.xdmf import TimeSeriesWriter
 
 from dem.errors import InputError
+from fem_reference.boundary import call_field
 
-__all__ = ["Probes", "XdmfSeries", "linear_cells", "locate", "write_vtu"]
+__all__ = ["Probes", "XdmfSeries", "conductivity_at", "linear_cells", "locate", "write_vtu"]
 
 _CELL_TYPES = {2: "triangle", 3: "tetra", 1: "line"}
 
@@ -128,12 +134,14 @@ class Probes:
         if points.ndim != 2 or points.shape[1] != dim:
             raise InputError("points", points.shape, f"expected (n, {dim}) coordinates in m")
         self.points = points
-        cells = locate(problem.mesh, points)
+        self.problem, self.dim = problem, dim
+        self.cells = cells = locate(problem.mesh, points)
         self.inside = cells >= 0
         if not allow_outside and not self.inside.all():
             first = int(np.flatnonzero(~self.inside)[0])
             raise InputError("points", points[first].tolist(), "lies outside the mesh")
         self._matrix = None
+        self._gradients = None
         if self.inside.any():
             self._matrix = _probe_matrix(problem.basis, points[self.inside], cells[self.inside])
 
@@ -143,6 +151,51 @@ class Probes:
         if self._matrix is not None:
             values[self.inside] = self._matrix @ field
         return values
+
+    def gradient(self, field: np.ndarray) -> np.ndarray:
+        """∇T of the field (n_dofs,) at the points, (n, dim) [K/m]; NaN outside the mesh."""
+        if self._gradients is None and self._matrix is not None:
+            inside = self.inside
+            self._gradients = _probe_matrix(
+                self.problem.basis, self.points[inside], self.cells[inside], gradient=True
+            )
+        values = np.full(self.points.shape, np.nan)
+        if self._gradients is not None:
+            values[self.inside] = np.column_stack([matrix @ field for matrix in self._gradients])
+        return values
+
+    def flux(self, field: np.ndarray) -> np.ndarray:
+        """The heat flux density q = −K∇T at the points, (n, dim): W/m² in 3D and
+        axisymmetric models, W/m in 2D (K a sheet conductance); NaN outside the mesh.
+        K is the problem's conductivity field at each point (of the element holding it)."""
+        gradient = self.gradient(field)
+        values = np.full(self.points.shape, np.nan)
+        inside = self.inside
+        if inside.any():
+            tensor = conductivity_at(
+                self.problem.conductivity, self.points[inside], self.cells[inside], self.dim
+            )
+            values[inside] = -np.einsum("pij,pj->pi", tensor, gradient[inside])
+        return values
+
+
+def conductivity_at(conductivity, points: np.ndarray, cells: np.ndarray, dim: int) -> np.ndarray:
+    """The conductivity field of a :class:`~fem_reference.heat.HeatProblem` at points
+    (n, dim) in the elements ``cells``: (n, dim, dim) [W/(m·K), W/K in 2D]."""
+    n = points.shape[0]
+    if callable(conductivity):
+        value = np.asarray(call_field(conductivity, points.T[:, :, None]), dtype=np.float64)
+        if value.ndim <= 2:  # an isotropic scalar field, (n, 1)
+            return np.broadcast_to(value, (n, 1)).reshape(n)[:, None, None] * np.eye(dim)
+        return np.moveaxis(np.broadcast_to(value, (dim, dim, n, 1))[..., 0], -1, 0)
+    if isinstance(conductivity, Real):
+        return np.broadcast_to(float(conductivity) * np.eye(dim), (n, dim, dim))
+    value = np.asarray(conductivity, dtype=np.float64)
+    if value.shape == (dim, dim):
+        return np.broadcast_to(value, (n, dim, dim))
+    if value.ndim == 1:
+        return value[cells][:, None, None] * np.eye(dim)
+    return value[cells]
 
 
 def locate(mesh, points: np.ndarray, candidates: int = 16) -> np.ndarray:
@@ -177,14 +230,23 @@ def locate(mesh, points: np.ndarray, candidates: int = 16) -> np.ndarray:
     return cells
 
 
-def _probe_matrix(basis, points: np.ndarray, cells: np.ndarray):
-    """Sparse (n, n_dofs): row p holds the basis functions of cell[p] at point p."""
+def _probe_matrix(basis, points: np.ndarray, cells: np.ndarray, gradient: bool = False):
+    """Sparse (n, n_dofs): row p holds the basis functions of cell[p] at point p; with
+    ``gradient``, a list of dim such matrices, one per derivative ∂/∂x_k."""
     from scipy.sparse import coo_matrix  # noqa: PLC0415
 
     local = basis.mapping.invF(points.T[:, :, None], tind=cells)
-    values = np.array(
-        [basis.elem.gbasis(basis.mapping, local, k, tind=cells)[0] for k in range(basis.Nbfun)]
-    ).reshape(basis.Nbfun, -1)
+    functions = [
+        basis.elem.gbasis(basis.mapping, local, k, tind=cells)[0] for k in range(basis.Nbfun)
+    ]
     rows = np.tile(np.arange(points.shape[0]), basis.Nbfun)
     columns = basis.element_dofs[:, cells].ravel()
-    return coo_matrix((values.ravel(), (rows, columns)), shape=(points.shape[0], basis.N)).tocsr()
+    shape = (points.shape[0], basis.N)
+    if gradient:
+        grads = np.array([f.grad for f in functions])  # (Nbfun, dim, n, 1)
+        return [
+            coo_matrix((grads[:, k].reshape(-1), (rows, columns)), shape=shape).tocsr()
+            for k in range(grads.shape[1])
+        ]
+    values = np.array(functions).reshape(basis.Nbfun, -1)
+    return coo_matrix((values.ravel(), (rows, columns)), shape=shape).tocsr()

@@ -6,9 +6,13 @@ Crank–Nicolson, second order, A-stable but not damping stiff modes)::
 
     (M/Δt + θ A) T¹ = (M/Δt − (1−θ) A) T⁰ + θ F(t¹) + (1−θ) F(t⁰),     T¹_D = g(t¹)
 
-For a fixed Δt the matrix S = M/Δt + θA is factorised (or its AMG hierarchy built) once.
-``startup_steps`` backward Euler steps before Crank–Nicolson damp the stiff modes a
-non-smooth start excites (Rannacher's remedy; one more factorisation).
+The matrix S = M/Δt + θA is factorised (or its AMG hierarchy built) once per (Δt, θ) and
+kept (the last few pairs): a fixed step factorises once; a step of another length —
+``step(dt)``, a new ``solver.dt``, the last step of ``advance(to)`` — factorises its own S
+on first use, so a changed Δt can never reuse a stale factorisation. Any schedule of steps
+runs in one solver with one ledger. ``startup_steps`` backward Euler steps before
+Crank–Nicolson damp the stiff modes a non-smooth start excites (Rannacher's remedy; one
+more factorisation).
 
 Energy ledger (DESIGN.md: every term from its own fluxes, never as the balance of the
 others). Multiplying the step equation by Δt and summing over every DOF (Σ_i φ_i = 1)::
@@ -36,12 +40,16 @@ import numpy as np
 import scipy.sparse as sp
 
 from dem.errors import InputError
+from fem_reference.boundary import call_field
 from fem_reference.heat import HeatProblem
 from fem_reference.solvers import LinearSolver, SolverOptions
 
 __all__ = ["EnergyLedger", "TransientSolver"]
 
 _EPSILON = float(np.finfo(np.float64).eps)
+#: Step operators kept (each holds a factorisation): a fixed step, a startup step, and the
+#: last one or two steps of other lengths (a final step shortened to land on an output).
+_KEPT_OPERATORS = 4
 
 
 @dataclass
@@ -104,11 +112,13 @@ class TransientSolver:
     ----------
     problem : HeatProblem
     dt : float
-        Time step Δt [s], > 0, fixed (the matrix is factorised once).
+        Default time step Δt [s], > 0; ``solver.dt = new`` changes it (the next step
+        factorises its matrix), ``step(dt)`` takes one step of another length.
     theta : float
         θ in [½, 1]: 1 backward Euler, ½ Crank–Nicolson (unconditionally stable range).
     initial : number, ndarray (n_dofs,) or callable
-        T at the start [K]: uniform, nodal values, or f(x) of the DOF locations (dim, n).
+        T at the start [K]: uniform, nodal values, or f(x, t) (or f(x)) of the DOF
+        locations x (dim, n) [m] at the start time t.
         Imposed temperatures replace it on their parts, at the start time.
     time : float
         Start time [s].
@@ -136,19 +146,18 @@ class TransientSolver:
         solver: SolverOptions | None = None,
         startup_steps: int = 0,
     ) -> None:
-        if not (isinstance(dt, Real) and math.isfinite(dt) and dt > 0):
-            raise InputError("dt", dt, "the time step must be a positive number of seconds")
         if not 0.5 <= theta <= 1.0:
             raise InputError("theta", theta, "must be in [0.5, 1] (unconditionally stable)")
         if startup_steps < 0:
             raise InputError("startup_steps", startup_steps, "must be ≥ 0")
         self.problem = problem
-        self.dt = float(dt)
+        self.dt = dt
         self.theta = float(theta)
         self.startup_steps = int(startup_steps)
         self.options = solver or SolverOptions()
         self.time = float(time)
         self.steps = 0
+        self._operators: dict[tuple[float, float], _Operator] = {}
         self.temperature = self._initial_field(initial)
         self.temperature[problem.dirichlet_dofs] = problem.dirichlet_values(self.time)
         self._start = self.temperature.copy()
@@ -156,13 +165,25 @@ class TransientSolver:
         self._zero = np.zeros(problem.n_dofs)
         self._rates = problem.heat_rates(self.temperature, self.time, self._zero)
         self.rates: dict[str, float] = {}
-        self._operators: dict[float, _Operator] = {}
         self._totals = _Totals(terms={name: 0.0 for name in self._rates})
+
+    @property
+    def dt(self) -> float:
+        """The default step Δt [s] (setting it makes the next step use its own matrix)."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        self._dt = _checked_step(value)
 
     def _initial_field(self, initial) -> np.ndarray:
         n = self.problem.n_dofs
         if callable(initial):
-            values = np.asarray(initial(self.problem.basis.doflocs), dtype=np.float64)
+            values = np.asarray(
+                call_field(initial, self.problem.basis.doflocs, self.time), dtype=np.float64
+            )
+            if values.ndim == 0:  # uniform
+                values = np.full(n, float(values))
         elif isinstance(initial, Real):
             values = np.full(n, float(initial))
         else:
@@ -173,31 +194,40 @@ class TransientSolver:
             )
         return values.copy()
 
-    def operator(self, theta: float) -> _Operator:
-        """The prepared step operator for ``theta`` (built on first use)."""
-        if theta not in self._operators:
+    def operator(self, theta: float, dt: float | None = None) -> _Operator:
+        """The prepared step operator for ``theta`` and the step ``dt`` (default ``self.dt``),
+        built on first use; the last few are kept (:data:`_KEPT_OPERATORS`)."""
+        dt = self._dt if dt is None else dt
+        key = (float(theta), float(dt))
+        if key in self._operators:  # least recently used last out
+            self._operators[key] = self._operators.pop(key)
+        else:
             problem = self.problem
             free, fixed = problem.free_dofs, problem.dirichlet_dofs
-            matrix = sp.csr_matrix(problem.mass / self.dt + theta * problem.stiffness)
+            matrix = sp.csr_matrix(problem.mass / dt + theta * problem.stiffness)
             free_rows = matrix[free]
             reduced = free_rows[:, free]
-            self._operators[theta] = _Operator(
+            if len(self._operators) >= _KEPT_OPERATORS:
+                del self._operators[next(iter(self._operators))]  # the least recently used
+            self._operators[key] = _Operator(
                 theta=theta,
                 solver=LinearSolver(reduced, self.options, problem.dim),
-                explicit=sp.csr_matrix(problem.mass / self.dt - (1.0 - theta) * problem.stiffness),
+                explicit=sp.csr_matrix(problem.mass / dt - (1.0 - theta) * problem.stiffness),
                 free_coupling=sp.csr_matrix(free_rows[:, fixed]),
                 dirichlet_rows=sp.csr_matrix(matrix[fixed]),
                 norm=float(abs(reduced).sum(axis=1).max()) if free.size else 0.0,
             )
-        return self._operators[theta]
+        return self._operators[key]
 
-    def step(self) -> None:
-        """One θ-step from ``time`` to ``time + dt``, with its ledger entries."""
+    def step(self, dt: float | None = None) -> None:
+        """One θ-step from ``time`` to ``time + dt`` (default ``self.dt``) [s], with its
+        ledger entries."""
+        dt = self._dt if dt is None else _checked_step(dt)
         problem = self.problem
         theta = 1.0 if self.steps < self.startup_steps else self.theta
-        operator = self.operator(theta)
+        operator = self.operator(theta, dt)
         old_field = self.temperature
-        new_time = self.time + self.dt
+        new_time = self.time + dt
         new_load = problem.load(new_time)
         rhs = operator.explicit @ old_field + theta * new_load + (1.0 - theta) * self._load
         free, fixed = problem.free_dofs, problem.dirichlet_dofs
@@ -217,7 +247,7 @@ class TransientSolver:
             else:
                 rate = theta * new_rate + (1.0 - theta) * self._rates[name]
             self.rates[name] = rate
-            heat = self.dt * rate
+            heat = dt * rate
             totals.terms[name] += heat
             if heat >= 0:
                 totals.heat_in += heat
@@ -225,11 +255,11 @@ class TransientSolver:
                 totals.heat_out -= heat
         if operator.solver.method == "cg":
             totals.bound += (
-                self.dt * math.sqrt(free.size) * self.options.tolerance * np.linalg.norm(reduced)
+                dt * math.sqrt(free.size) * self.options.tolerance * np.linalg.norm(reduced)
             )
         else:
             totals.bound += (
-                self.dt * math.sqrt(free.size) * _EPSILON * operator.norm
+                dt * math.sqrt(free.size) * _EPSILON * operator.norm
                 * np.linalg.norm(new_field[free])
             )  # fmt: skip
         self._rates, self._load = new_rates, new_load
@@ -245,6 +275,24 @@ class TransientSolver:
         """Take ``steps`` steps, calling ``observer(self)`` after every ``every``-th one."""
         for _ in range(int(steps)):
             self.step()
+            if observer is not None and self.steps % every == 0:
+                observer(self)
+
+    def advance(
+        self,
+        to: float,
+        observer: Callable[[TransientSolver], None] | None = None,
+        every: int = 1,
+    ) -> None:
+        """Step to the time ``to`` [s] exactly: steps of ``dt``, the last one shortened
+        (a remainder under 10⁻⁹·dt is merged into the step before: no step of round-off
+        length). ``observer`` as in :meth:`run`."""
+        to = float(to)
+        if not math.isfinite(to) or to < self.time - 1e-9 * self._dt:
+            raise InputError("to", to, f"must be a time at or after the solver's {self.time} s")
+        while to - self.time > 1e-9 * self._dt:
+            left = to - self.time
+            self.step(left if left < self._dt * (1 + 1e-9) else self._dt)
             if observer is not None and self.steps % every == 0:
                 observer(self)
 
@@ -267,3 +315,9 @@ class TransientSolver:
     def iterations(self) -> int:
         """CG iterations of the last step (0 with the direct solver)."""
         return max((op.solver.iterations for op in self._operators.values()), default=0)
+
+
+def _checked_step(value) -> float:
+    if not (isinstance(value, Real) and math.isfinite(value) and value > 0):
+        raise InputError("dt", value, "the time step must be a positive number of seconds")
+    return float(value)

@@ -262,3 +262,30 @@ def test_3d_mesh_from_a_dem_run(tmp_path):
     result = punch_geometry(case, scene, mesh_size=2e-3, path=tmp_path / "bed3.msh")
     assert set(result.mesh.boundaries) >= {"left", "right", "front", "back", "bottom", PUNCH}
     assert np.all(locate(result.mesh, scene.bodies.position) >= 0)
+
+
+def test_a_state_file_read_without_the_dem_meshes_as_the_scene(tmp_path):
+    # fem_reference reads the few datasets it needs itself (read_bed_state, h5py): the
+    # arrays equal the scene's, and the mesh from the file is the mesh from the scene.
+    from dem.io.state import write_state
+    from fem_reference.bed import bed_state, read_bed_state
+
+    case, scene = lowered_3d("box")
+    write_state(tmp_path / "state.h5", scene)
+    from_file, from_scene = read_bed_state(tmp_path / "state.h5"), bed_state(scene)
+    for name in ("box", "position", "radius", "wall_normal", "wall_offset"):
+        np.testing.assert_array_equal(getattr(from_file, name), getattr(from_scene, name))
+    assert from_file.wall_names == from_scene.wall_names == tuple(scene.walls.names)
+    assert from_file.punch.shape == scene.punch.shape
+    assert from_file.punch.face_height == scene.punch.face_height
+    np.testing.assert_array_equal(from_file.punch.bounds()[0], scene.punch.bounds()[0])
+    a = punch_geometry(case, from_file, mesh_size=2.5e-3).mesh
+    b = punch_geometry(case, scene, mesh_size=2.5e-3).mesh
+    np.testing.assert_array_equal(a.p, b.p)
+    with pytest.raises(InputError, match="read_bed_state") as caught:
+        punch_geometry(case, tmp_path / "state.h5", mesh_size=2.5e-3)
+    assert caught.value.field == "state"
+    (tmp_path / "other.h5").write_bytes(b"not hdf5")
+    with pytest.raises(InputError) as caught:
+        read_bed_state(tmp_path / "other.h5")
+    assert caught.value.field == "state"

@@ -99,7 +99,7 @@ def test_a_steady_problem_without_a_temperature_level_is_refused():
 
 def test_a_time_function_going_non_finite_names_its_part():
     model = problem(
-        boundary_conditions={"left": ImposedTemperature(lambda t: 1.0 if t < 0.75 else np.inf)}
+        boundary_conditions={"left": ImposedTemperature(lambda x, t: 1.0 if t < 0.75 else np.inf)}
     )
     solver = TransientSolver(model, 0.5)
     solver.step()

@@ -145,9 +145,9 @@ def ledger_problem(order: int) -> HeatProblem:
         air_temperature=300.0,
         source=lambda x: 100.0 * x[0],
         boundary_conditions={
-            "left": ImposedTemperature(lambda t: 300.0 + 100.0 * np.sin(t)),
-            "right": Robin(5.0, lambda t: 350.0 + t),
-            "top": ImposedFlux(lambda t: 20.0 * np.cos(t)),
+            "left": ImposedTemperature(lambda x, t: 300.0 + 100.0 * np.sin(t)),
+            "right": Robin(5.0, lambda x, t: 350.0 + t),
+            "top": ImposedFlux(lambda x, t: 20.0 * np.cos(t)),
             "bottom": Adiabatic(),
         },
         order=order,
@@ -205,7 +205,7 @@ def test_reaction_heat_flow_of_a_steady_conduction_equals_the_flux_through_the_o
         strip(1.0, 0.5, 16, 8),
         3.0,
         capacity=1.0,
-        boundary_conditions={"left": ImposedTemperature(lambda t: 500.0),
+        boundary_conditions={"left": ImposedTemperature(lambda x, t: 500.0),
                              "right": ImposedTemperature(300.0)},
         order=2,
     )  # fmt: skip
