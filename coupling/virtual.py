@@ -21,7 +21,7 @@ What the experiment does with a scene that is not a conductivity sample:
   conducting contacts (``drive = "walls"``, the interior then the box's fraction
   ``interior``); otherwise — a bed under a free surface, whose top wall touches nothing —
   the particles within one mean diameter of the lowest and of the highest centre along
-  ``axis`` are held at 1 K and 0 K (``drive = "layers"``, the interior the fraction of the
+  ``axis`` (strictly) are held at 1 K and 0 K (``drive = "layers"``, the interior the fraction of the
   span between the centres of the two ends);
 * **rattlers**: only the particles of the network component that joins both ends conduct
   anything; the others (particles with no conducting contact, and clusters touching one
@@ -59,7 +59,8 @@ class VirtualConductivity:
     Attributes
     ----------
     conductivity : K_DEM along ``axis`` [W/K in 2D, W/(m·K) in 3D]
-    affine : the affine (1/V) Σ H l_a² over the same interior slab and section [same unit]
+    affine : the affine (1/V) Σ H l_a² over the same interior slab and section, each
+        contact weighted by the share of its extent along the axis inside the slab [same unit]
     axis : 0 (x), 1 (y), 2 (z)
     flow : heat flow from the hot end [W] under the 1 K difference
     gradient : fitted dT/dx in the interior [K/m] (negative)
@@ -155,7 +156,7 @@ def virtual_experiment(
         drive = "layers"
         start, end = float(x.min()), float(x.max())
         hot_rows = cold_rows = np.zeros(table.count, dtype=bool)
-        hot_layer, cold_layer = x <= start + diameter, x >= end - diameter
+        hot_layer, cold_layer = x < start + diameter, x > end - diameter
         held = hot_layer | cold_layer
         value = np.where(hot_layer, 1.0, 0.0)
     # The network's components, with two extra nodes for the hot and the cold end.
@@ -233,11 +234,15 @@ def virtual_experiment(
     section = float(
         np.prod([np.ptp(bodies.position[:, a]) + diameter for a in range(dim) if a != axis])
     )
-    # The affine K_aa over the same slab: the contacts whose midpoint is in it.
-    branch = bodies.position[i] - bodies.position[j]
-    middle = 0.5 * (x[i] + x[j])
-    slab = (middle > lo) & (middle < hi)
-    affine = float(np.sum(h[slab] * branch[slab, axis] ** 2) / (section * (hi - lo)))
+    # The affine K_aa over the same slab, each contact weighted by the share of its
+    # branch's extent along the axis inside the slab: the affine estimate of the heat
+    # crossing the slab's planes, exact on a lattice whatever the slab's alignment (a
+    # count of midpoints in the slab is off by up to one pitch in the slab's thickness).
+    near, far = np.minimum(x[i], x[j]), np.maximum(x[i], x[j])
+    inside = np.clip(np.minimum(far, hi) - np.maximum(near, lo), 0.0, None)
+    length = far - near
+    share = np.divide(inside, length, out=np.zeros_like(inside), where=length > 0)
+    affine = float(np.sum(h * length**2 * share) / (section * (hi - lo)))
     result = VirtualConductivity(
         conductivity=flow / section / -slope,
         affine=affine,

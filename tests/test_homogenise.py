@@ -13,6 +13,7 @@ from coupling.homogenise import (
     kernel_homogenise,
     virtual_conductivity,
 )
+from coupling.virtual import virtual_conductivity_field, virtual_experiment
 from dem.detection import Detector
 from dem.errors import InputError
 
@@ -170,3 +171,120 @@ def test_kernel_fields_are_the_affine_ones_inside_a_lattice_and_keep_c_at_the_ed
     # At a wall the weight is about half and C stays near the bulk (measured within 0.4 %).
     assert np.all(fields.coverage[4:] < 0.6)
     np.testing.assert_allclose(fields.capacity[4:], c, rtol=0.02)
+
+
+# ---------------------------------------------------------------- the virtual experiment
+def with_punch(columns: int, rows: int):
+    """A square lattice under a box punch resting on its top row (the box 5 d taller)."""
+    from dem.obstacles import DRIVE_VELOCITY, PUNCH_BOX, Punch, PunchDrive
+
+    points = [[R + D * i, R + D * j] for j in range(rows) for i in range(columns)]
+    scene = scene_of(points, R, [columns * D, (rows + 5) * D], gravity=np.zeros(2))
+    centre = np.array([0.5 * columns * D, rows * D + D])
+    scene.punch = Punch(
+        shape=PUNCH_BOX, centre=centre, half=np.array([3 * D, D]), velocity=np.zeros(2),
+        material=0, temperature=np.nan, mass=1.0,
+        drive=PunchDrive(DRIVE_VELOCITY, 0.01, 0.002, 0.0), surface_reference=0.0,
+    )  # fmt: skip
+    scene.candidates = Detector(2, scene.box, 1e-5, 1e-5).update(
+        scene.bodies, scene.walls, scene.punch
+    )
+    touching = scene.candidates.gap <= TOLERANCE
+    return scene, np.where(touching, H, 0.0)
+
+
+def test_virtual_conductivity_is_finite_with_a_punch_which_it_treats_as_adiabatic():
+    scene, h = with_punch(20, 12)
+    assert np.count_nonzero((scene.candidates.kind == 2) & (h > 0)) == 6  # the punch conducts
+    across = virtual_experiment(scene, h, axis=0)
+    # The square lattice's steady profile is linear whatever the punch does if it is
+    # adiabatic: K = H exactly (round-off); a conducting punch would bend it.
+    assert across.conductivity == pytest.approx(H, rel=1e-9) and across.punch == "adiabatic"
+    assert across.drive == "walls" and across.removed == 0
+    # Upwards the top wall touches nothing (a free surface): the end rows are held instead,
+    # and the profile between them is linear again.
+    up = virtual_experiment(scene, h, axis=1)
+    assert up.drive == "layers" and up.conductivity == pytest.approx(H, rel=1e-9)
+    assert up.ratio == pytest.approx(1.0, rel=1e-9)  # the affine K over the slab is H too
+    plain, _, _ = lattice_scene("square", 20, 12)
+    assert (
+        virtual_experiment(plain, np.where(plain.candidates.gap <= TOLERANCE, H, 0.0)).punch
+        == "absent"
+    )
+
+
+def test_rattlers_are_removed_and_the_result_is_the_network_without_them():
+    rng = np.random.default_rng(12)
+    scene, h, _ = lattice_scene("square", 16, 10)
+    table = scene.candidates
+    touching = h > 0
+    h = np.where(touching, H * rng.uniform(0.5, 1.5, h.size), 0.0)
+    # Two isolated particles (no conducting contact at all) and a pair conducting only to
+    # each other: four particles the old solve made singular.
+    index = lambda i, j: j * 16 + i  # noqa: E731
+    isolated = [index(5, 4), index(10, 7)]
+    pair = [index(3, 2), index(4, 2)]
+    pairs = table.kind == 0
+    inner = pairs & np.isin(table.candidate, pair) & np.isin(table.antagonist, pair)
+    for k in isolated + pair:
+        rows = (table.candidate == k) | (pairs & (table.antagonist == k))
+        h[rows & ~inner] = 0.0
+    result = virtual_experiment(scene, h)
+    assert np.isfinite(result.conductivity) and result.removed == 4 and result.isolated == 2
+    # The twin: the same network with those four particles deleted from the scene.
+    keep = np.setdiff1d(np.arange(scene.bodies.count), isolated + pair)
+    reduced = scene_of(scene.bodies.position[keep], R, scene.box, gravity=np.zeros(2))
+    reduced.candidates = Detector(2, reduced.box, 1e-5, 1e-5).update(
+        reduced.bodies, reduced.walls, None
+    )
+    old_index = keep[reduced.candidates.candidate]
+    old_antagonist = np.where(
+        reduced.candidates.kind == 0,
+        keep[reduced.candidates.antagonist],
+        reduced.candidates.antagonist,
+    )
+    lookup = {
+        (k, c, a): v
+        for k, c, a, v in zip(table.kind, table.candidate, table.antagonist, h, strict=True)
+    }
+    h_reduced = np.array(
+        [
+            lookup[key]
+            for key in zip(reduced.candidates.kind, old_index, old_antagonist, strict=True)
+        ]
+    )
+    twin = virtual_experiment(reduced, h_reduced)
+    assert twin.removed == 0
+    # The same linear system in another order: round-off.
+    assert result.conductivity == pytest.approx(twin.conductivity, rel=1e-10)
+
+
+def test_simple_cubic_lattice_virtual_conductivity_is_h_over_d_and_the_field_ratio_one():
+    n = 6
+    points = [
+        [R + D * i, R + D * j, R + D * k] for k in range(n) for j in range(n) for i in range(n)
+    ]
+    scene = scene_of(points, R, [n * D] * 3, gravity=np.zeros(3))
+    scene.candidates = Detector(3, scene.box, 1e-5, 1e-5).update(scene.bodies, scene.walls, None)
+    h = np.where(scene.candidates.gap <= TOLERANCE, H, 0.0)
+    for axis in range(3):
+        # A linear steady profile: K = H/d exactly (the lattice's hand-computed K).
+        assert virtual_conductivity(scene, h, axis=axis) == pytest.approx(H / D, rel=1e-9)
+    tensor = np.broadcast_to(H / D * np.eye(3), (4, 3, 3))
+    field = virtual_conductivity_field(scene, h, tensor)
+    np.testing.assert_allclose(field.ratio, 1.0, rtol=1e-9)
+    np.testing.assert_allclose(field.conductivity, tensor, rtol=1e-9)
+
+
+def test_the_virtual_field_scales_each_axis_by_its_ratio():
+    rng = np.random.default_rng(4)
+    scene, h, _ = lattice_scene("square", 20, 12)
+    h = h * rng.uniform(0.2, 1.8, h.size)  # disorder: the DEM conducts less than affine
+    tensor = np.array([[[2.0, 0.5], [0.5, 1.0]]]) * H
+    field = virtual_conductivity_field(scene, h, tensor)
+    assert np.all(field.ratio < 1.0)
+    expected = [e.conductivity / e.affine for e in field.experiments]
+    np.testing.assert_allclose(field.ratio, expected, rtol=1e-15)
+    # S K S: the diagonal scaled by the ratios, the off-diagonal by their geometric mean.
+    np.testing.assert_allclose(np.diag(field.conductivity[0]), np.diag(tensor[0]) * field.ratio)
+    assert field.conductivity[0, 0, 1] == pytest.approx(0.5 * H * np.sqrt(np.prod(field.ratio)))
