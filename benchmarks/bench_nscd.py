@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 from common import append_results, machine, markdown_table  # noqa: E402
 
 from cases import CASES_DIR, load_case  # noqa: E402
-from dem._kernels import nscd as kernels  # noqa: E402
+from dem._kernels import gauss_seidel as kernels  # noqa: E402
 from dem.build import build_scene  # noqa: E402
 from dem.detection import Detector  # noqa: E402
 from dem.nscd import NscdParameters, nscd_step  # noqa: E402
@@ -56,7 +56,7 @@ def sweep_cost(scene, repeats: int, sweeps: int = 200) -> tuple[float, int]:
     )
     for _ in range(3):
         nscd_step(scene, detector, parameters)
-    original = kernels.nsgs_sweeps
+    original = kernels.sweep_until_change
     samples: list[float] = []
     contacts = 0
 
@@ -71,12 +71,12 @@ def sweep_cost(scene, repeats: int, sweeps: int = 200) -> tuple[float, int]:
         samples.append(elapsed / sweeps / max(contacts, 1) * 1e9)
         return result
 
-    kernels.nsgs_sweeps = timed
+    kernels.sweep_until_change = timed
     try:
         for _ in range(repeats):
             nscd_step(scene, detector, parameters)
     finally:
-        kernels.nsgs_sweeps = original
+        kernels.sweep_until_change = original
     return statistics.median(samples), contacts
 
 

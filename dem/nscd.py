@@ -12,11 +12,16 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    After the solve (6), if the bodies approach each other by more than the table covers
    (2·max|v_{k+1}|·Δt > :attr:`~dem.detection.Detector.coverage`: a pair missing from the
    table could close unseen), the skin is widened to twice that travel and the step
-   redone from here (at most ``MAX_DETECTION_ROUNDS`` detections; StepReport.widened_skin).
+   redone from here, warm-started from the impulses just solved (at most
+   ``MAX_DETECTION_ROUNDS`` detections; StepReport.widened_skin).
 4. **Free velocity**: v_free = v_k + Δt g (gravity; spins unchanged: no torques).
 5. **Local frames and Delassus blocks** (diagonal for spheres, see dem/_kernels/nscd.py).
 6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses)
-   with the local law below, to the tolerance of :class:`NscdParameters`.
+   with the local law below, to the tolerance of :class:`NscdParameters`, in its sweep
+   order, relaxation and (optionally) parallel colours (dem/_kernels/gauss_seidel.py).
+   ``max_iterations`` bounds the sweeps of the whole step: every solve of it (the
+   active-set rounds of 6, the redone detections of 3) draws on one budget, and a step
+   that spends it before its last solve converges is reported unconverged.
 7. **Update**: v_{k+1} from the sweeps; q_{k+1} = q_m + θ Δt v_{k+1}.
 
 **The local law, with its gap shift.** The middle configurations of two successive steps
@@ -52,6 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL, CandidateTable
 from dem.detection import Detector
@@ -66,8 +72,17 @@ MAX_DETECTION_ROUNDS = 3
 #: A widened skin is this many times the step's travel: the table then covers the next
 #: step's travel too before the displacement rule (skin/2) rebuilds it.
 SKIN_MARGIN = 2.0
+#: Orders the sweeps may visit the contacts in (NscdParameters.sweep_order).
+SWEEP_ORDERS = ("table", "upward", "downward")
 
-__all__ = ["NscdParameters", "StepReport", "contact_friction", "nscd_step", "punch_drive_velocity"]
+__all__ = [
+    "SWEEP_ORDERS",
+    "NscdParameters",
+    "StepReport",
+    "contact_friction",
+    "nscd_step",
+    "punch_drive_velocity",
+]
 
 
 @dataclass(frozen=True)
@@ -84,6 +99,17 @@ class NscdParameters:
     drive_punch : whether the punch follows its drive (False: held still, e.g. while the
         bed is deposited)
     overlap_correction : β in [0, 1]: an overlapping contact separates at β |g| / Δt
+    sweep_order : the order the Gauss–Seidel sweeps visit the contacts, one of
+        :data:`SWEEP_ORDERS`: "table" (the candidate table's sorted order), "upward"
+        (by the height of the contact point along −gravity, from the supports up), or
+        "downward" (from the free surface down); without gravity "upward" and
+        "downward" are the table order
+    symmetric : alternate the direction of successive sweeps (symmetric Gauss–Seidel)
+    relaxation : ω in (0, 2): each contact's update is r ← proj_K(ω r_new + (1 − ω) r_old)
+        (1: plain Gauss–Seidel)
+    parallel : sweep the contacts by colours in parallel (no two contacts of a colour
+        share a body; dem/_kernels/gauss_seidel.py): a Gauss–Seidel sweep in colour-major
+        order, bitwise the same on any number of threads
     """
 
     dt: float
@@ -93,6 +119,10 @@ class NscdParameters:
     alert_distance: float = 0.0
     drive_punch: bool = True
     overlap_correction: float = 0.05
+    sweep_order: str = "table"
+    symmetric: bool = False
+    relaxation: float = 1.0
+    parallel: bool = False
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
@@ -107,6 +137,12 @@ class NscdParameters:
             raise InputError(
                 "mechanics.overlap_correction", self.overlap_correction, "must be in [0, 1]"
             )
+        if self.sweep_order not in SWEEP_ORDERS:
+            raise InputError(
+                "mechanics.sweep_order", self.sweep_order, f"must be one of {list(SWEEP_ORDERS)}"
+            )
+        if not 0.0 < self.relaxation < 2.0:
+            raise InputError("mechanics.relaxation", self.relaxation, "must be in (0, 2)")
 
 
 @dataclass(frozen=True)
@@ -115,9 +151,11 @@ class StepReport:
 
     Attributes
     ----------
-    iterations : NSGS sweeps
-    residual : relative change of the impulses over the last sweep
-    converged : residual ≤ tolerance
+    iterations : NSGS sweeps of the step, over all its solver calls (active-set rounds and
+        detections with a widened skin), at most ``max_iterations``
+    residual : relative change of the impulses over the last sweep (inf when the step's
+        sweep budget was spent before its last solve could sweep)
+    converged : residual ≤ tolerance within the step's budget of ``max_iterations`` sweeps
     candidates : candidates in the table
     solved : candidates within the alert distance (entered the solver)
     contacts : contacts carrying a force (r_n > 0)
@@ -222,6 +260,9 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     # velocities approach two bodies by more than the table is known to cover (a pair
     # missing from it could close unseen), the skin is widened to cover that travel and the
     # step is redone from the detection (the previous table's impulses still warm-start it).
+    # All the solves of the step share one budget of max_iterations sweeps. A redone
+    # detection starts from the impulses of the solve before it (carried by key into the
+    # widened table), not from the previous step's.
     previous_table = scene.candidates
     widened_skin = 0.0
     iterations = 0
@@ -230,12 +271,16 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
         solution = _solve(
             scene, table, params, inv_mass, inv_inertia, punch_inv_mass, start_velocity,
             start_spin, start_punch_velocity, punch_velocity.copy(),
+            params.max_iterations - iterations,
         )  # fmt: skip
         iterations += solution.iterations
         travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
         if travel <= detector.coverage or detection_round == MAX_DETECTION_ROUNDS:
             break
         widened_skin = max(detector.skin, SKIN_MARGIN * travel)
+        table.impulse[:] = solution.impulse
+        table.status[:] = solution.status
+        previous_table = table
         detector.widen(widened_skin)  # and rebuild: the displacement since the last one is gone
     scene.candidates = table
     velocity, spin, punch_velocity = solution.velocity, solution.spin, solution.punch_velocity
@@ -263,7 +308,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     return StepReport(
         iterations=int(iterations),
         residual=solution.residual,
-        converged=bool(solution.residual <= params.tolerance),
+        converged=bool(solution.residual <= params.tolerance and not solution.pending),
         candidates=table.count,
         solved=int(np.count_nonzero(solved)),
         contacts=int(np.count_nonzero(impulse[:, 0] > 0.0)) if n_all else 0,
@@ -292,6 +337,7 @@ class _Solution:
     iterations: int
     residual: float
     violation: float
+    pending: bool  # candidates closed by the solved velocities were left out (rounds spent)
 
 
 def _solve(
@@ -305,10 +351,11 @@ def _solve(
     start_spin: np.ndarray,
     start_punch_velocity: np.ndarray,
     punch_velocity: np.ndarray,
+    budget: int,
 ) -> _Solution:
     """Steps 4–6 of :func:`nscd_step` over ``table`` (at the middle configuration);
     ``punch_velocity`` is the punch's velocity of the step before the solve (updated in
-    place for a force-driven punch)."""
+    place for a force-driven punch); at most ``budget`` sweeps over all active-set rounds."""
     dt = params.dt
     bodies = scene.bodies
     dim = scene.dim
@@ -354,7 +401,7 @@ def _solve(
 
     # 6. NSGS, warm-started; then the active set grows by any unsolved candidate that the
     # solved velocities close, and the sweeps resume (rarely more than one round).
-    iterations, residual, rounds = 0, 0.0, 0
+    iterations, residual, rounds, pending = 0, 0.0, 0, False
     rows = np.flatnonzero(solved)
     warm = rows
     end_u_n = np.empty(n_all)
@@ -368,10 +415,11 @@ def _solve(
                 *arguments, bodies.radius, inv_mass, inv_inertia, velocity, spin, punch_velocity,
                 punch_inv_mass, sub_impulse,
             )  # fmt: skip
-        sweeps, residual = kernels.nsgs_sweeps(
-            *arguments, w_n[rows], w_t[rows], shift[rows], friction[rows], bodies.radius, inv_mass,
+        sub_status[:] = table.status[rows]
+        sweeps, residual = _sweeps(
+            params, scene, table, rows, arguments, w_n, w_t, shift, friction, inv_mass,
             inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, sub_impulse, sub_status,
-            params.tolerance, params.max_iterations,
+            budget - iterations,
         )  # fmt: skip
         iterations += sweeps
         impulse[rows] = sub_impulse
@@ -381,7 +429,8 @@ def _solve(
             punch_velocity, end_u_n,
         )  # fmt: skip
         reached = ~solved & (table.gap + dt * end_u_n <= 0.0)
-        if not reached.any() or rounds >= MAX_ACTIVE_SET_ROUNDS:
+        pending = bool(reached.any())
+        if not pending or rounds >= MAX_ACTIVE_SET_ROUNDS or iterations >= budget:
             break
         solved |= reached
         rows = np.flatnonzero(solved)
@@ -394,8 +443,67 @@ def _solve(
     violation = float(broken.max()) if broken.size else 0.0
     return _Solution(
         velocity, spin, punch_velocity, impulse, status, solved, end_u_n, frame,
-        int(iterations), float(residual), violation,
+        int(iterations), float(residual), violation, pending,
     )  # fmt: skip
+
+
+def _sweeps(
+    params: NscdParameters,
+    scene: Scene,
+    table: CandidateTable,
+    rows: np.ndarray,
+    arguments: tuple,
+    w_n: np.ndarray,
+    w_t: np.ndarray,
+    shift: np.ndarray,
+    friction: np.ndarray,
+    inv_mass: np.ndarray,
+    inv_inertia: np.ndarray,
+    punch_inv_mass: float,
+    velocity: np.ndarray,
+    spin: np.ndarray,
+    punch_velocity: np.ndarray,
+    sub_impulse: np.ndarray,
+    sub_status: np.ndarray,
+    budget: int,
+) -> tuple[int, float]:
+    """Gauss–Seidel over the solved ``rows`` in the order the parameters ask, at most
+    ``budget`` sweeps; returns (sweeps, relative change of the last one), (0, inf) when
+    the budget is spent."""
+    if budget <= 0:
+        return 0, np.inf
+    order = _sweep_order(params.sweep_order, table.point[rows], scene.gravity)
+    common = (
+        *arguments, w_n[rows], w_t[rows], shift[rows], friction[rows], scene.bodies.radius,
+        inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, sub_impulse,
+        sub_status,
+    )  # fmt: skip
+    if not params.parallel:
+        return gauss_seidel.sweep_until_change(
+            *common, order, params.symmetric, params.relaxation, params.tolerance, budget
+        )
+    coloured = np.empty_like(order)
+    colour_start = np.zeros(gauss_seidel.MAX_COLOURS + 2, dtype=np.int64)
+    n_colours = gauss_seidel.colour_contacts(
+        arguments[0], arguments[1], arguments[2], order, scene.bodies.count,
+        punch_inv_mass > 0.0, coloured, colour_start,
+    )  # fmt: skip
+    return gauss_seidel.sweep_coloured_until_change(
+        *common, coloured, colour_start, n_colours, params.symmetric, params.relaxation,
+        params.tolerance, budget,
+    )  # fmt: skip
+
+
+def _sweep_order(name: str, point: np.ndarray, gravity: np.ndarray) -> np.ndarray:
+    """The permutation of the solved contacts a sweep visits (NscdParameters.sweep_order)."""
+    n = point.shape[0]
+    weight = float(np.linalg.norm(gravity))
+    if name == "table" or weight == 0.0:
+        return np.arange(n, dtype=np.int64)
+    height = point @ (-np.asarray(gravity) / weight)
+    # Stable: contacts at equal heights (a row on the floor) keep the table's order.
+    order = np.argsort(height if name == "upward" else -height, kind="stable")
+    return order.astype(np.int64)
 
 
 def _fastest(velocity: np.ndarray, punch_velocity: np.ndarray) -> float:

@@ -172,7 +172,7 @@ def solve(
     chunk = max(1, _CHUNK_VISITS // (data.shape[0] + m))
     chunk = max(check_every, chunk - chunk % check_every)
     while error > tol and sweeps < max_iter:
-        taken, error, _capped = kernels.nsgs_sweeps(
+        taken, error, _capped = kernels.sweep_until_natural_map(
             indptr,
             indices,
             data,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem._kernels.coulomb import solve_diagonal_exact
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
@@ -117,9 +118,9 @@ def test_sweeps_match_the_naive_twin(dim, seed):
     status = np.zeros(n_contacts, dtype=np.int64)
     v, w, p, imp = velocity.copy(), spin.copy(), punch_velocity.copy(), impulse.copy()
     # tolerance 0 forces exactly `sweeps` sweeps
-    done, _ = kernels.nsgs_sweeps(
+    done, _ = gauss_seidel.sweep_until_change(
         kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass, inv_inertia,
-        0.0, v, w, p, imp, status, 0.0, sweeps,
+        0.0, v, w, p, imp, status, np.arange(n_contacts), False, 1.0, 0.0, sweeps,
     )  # fmt: skip
     assert done == sweeps
     twin = V.reshape(count, per)

@@ -20,7 +20,9 @@ import numpy as np
 from numba import njit
 
 from dem._config import JIT
+from dem._kernels.codes import STATUS_NO_CONTACT, STATUS_SLIP, STATUS_STICK
 
+# The status codes are re-exported for the tests and callers that import them from here.
 __all__ = [
     "STATUS_NO_CONTACT",
     "STATUS_SLIP",
@@ -32,11 +34,6 @@ __all__ = [
     "solve_diagonal_exact",
     "tangential_norm",
 ]
-
-# The same codes as dem.contacts (kept as literals so kernels need no Python import).
-STATUS_NO_CONTACT = 0
-STATUS_STICK = 1
-STATUS_SLIP = 2
 
 
 @njit(**JIT)

@@ -32,7 +32,7 @@ import math
 from numba import njit, prange
 
 from dem._config import JIT, JIT_PARALLEL
-from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
+from dem._kernels.codes import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
 from dem.obstacles import PUNCH_CYLINDER
 
 __all__ = [

@@ -1,7 +1,9 @@
-"""Kernels of the NSCD step for spheres: local frames, Delassus blocks, the Gauss–Seidel sweeps.
+"""Kernels of the NSCD step for spheres: local frames, Delassus blocks, impulses on bodies.
 
-Flat arrays in, no objects (STYLE.md, rule 2). Indices follow dem/contacts.py: kind 0
-sphere–sphere (antagonist a particle), 1 sphere–wall (antagonist a wall), 2 sphere–punch.
+The Gauss–Seidel sweeps that use them are in :mod:`dem._kernels.gauss_seidel`. Flat
+arrays in, no objects (STYLE.md, rule 2). Kinds and statuses are those of
+:mod:`dem._kernels.codes`: kind 0 sphere–sphere (antagonist a particle), 1 sphere–wall
+(antagonist a wall), 2 sphere–punch.
 Local frames hold the normal first: ``frame[α, 0] = n``, then the tangents.
 
 Sphere contacts have a diagonal Delassus block W = diag(w_n, w_t, …, w_t) with
@@ -21,16 +23,17 @@ import numpy as np
 from numba import njit
 
 from dem._config import JIT
+from dem._kernels.codes import (
+    SPHERE_PUNCH,
+    SPHERE_SPHERE,
+    STATUS_NO_CONTACT,
+    STATUS_SLIP,
+    STATUS_STICK,
+)
 from dem._kernels.coulomb import bipotential_local_iteration
 
-__all__ = ["apply_impulses", "build_frames", "nsgs_sweeps", "relative_normal_velocity"]
+__all__ = ["apply_impulses", "build_frames", "relative_normal_velocity"]
 
-SPHERE_SPHERE = 0
-SPHERE_WALL = 1
-SPHERE_PUNCH = 2
-STATUS_NO_CONTACT = 0
-STATUS_STICK = 1
-STATUS_SLIP = 2
 
 #: Local iterations allowed for a non-diagonal (force-driven punch) block, and their tolerance.
 LOCAL_MAX_ITERATIONS = 200
@@ -257,252 +260,6 @@ def _apply_impulse(
 
 
 @njit(**JIT)
-def nsgs_sweeps(
-    kind: np.ndarray,
-    candidate: np.ndarray,
-    antagonist: np.ndarray,
-    frame: np.ndarray,
-    w_n: np.ndarray,
-    w_t: np.ndarray,
-    shift: np.ndarray,
-    friction: np.ndarray,
-    radius: np.ndarray,
-    inv_mass: np.ndarray,
-    inv_inertia: np.ndarray,
-    punch_inv_mass: float,
-    velocity: np.ndarray,
-    spin: np.ndarray,
-    punch_velocity: np.ndarray,
-    impulse: np.ndarray,
-    status: np.ndarray,
-    tolerance: float,
-    max_iterations: int,
-) -> tuple[int, float]:
-    """Nonlinear Gauss–Seidel over the contacts until the impulses stop changing.
-
-    On entry ``velocity``, ``spin`` and ``punch_velocity`` are the free velocities plus the
-    effect of the warm-start ``impulse`` (the caller applies it); on exit they are the
-    end-of-step velocities and ``impulse`` the converged local impulses [N·s].
-
-    Contact α, in turn: its local velocity u from the current body velocities, then
-    b = u − W r_α (the velocity without its own impulse) with ``shift[α]`` added to the
-    normal component (gap or restitution term), the local problem u = b + W r solved
-    exactly (or, for a force-driven punch contact, by the iterated bipotential law), and
-    the change of r applied to both bodies at once.
-
-    Convergence: after sweep k, e_k = ‖r^k − r^{k−1}‖ / ‖r^k‖ over all contacts (Euclidean
-    norms of the stacked local impulses; e_k = 0 when every impulse is zero). Stops when
-    e_k ≤ ``tolerance`` or after ``max_iterations`` sweeps.
-
-    Returns (sweeps, e_last).
-    """
-    dim = velocity.shape[1]
-    error = 0.0
-    for sweep in range(1, max_iterations + 1):
-        if dim == 2:
-            change, size = _sweep_2d(
-                kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
-                inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-            )  # fmt: skip
-        else:
-            change, size = _sweep_3d(
-                kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
-                inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-            )  # fmt: skip
-        error = math.sqrt(change / size) if size > 0.0 else 0.0
-        if error <= tolerance:
-            return sweep, error
-    return max_iterations, error
-
-
-@njit(**JIT)
-def _sweep_2d(
-    kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
-    inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-) -> tuple[float, float]:  # fmt: skip
-    """One Gauss–Seidel sweep in 2D, scalar code (t = (−n_y, n_x), so n × t = 1).
-
-    Local velocity: u_n = Δv·n, u_t = Δv·t − (R_i ω_i + R_j ω_j); an impulse increment
-    (d_n, d_t) changes v_i by P/m_i, ω_i by −R_i d_t/I_i (and the opposite on j)."""
-    change = 0.0
-    size = 0.0
-    for alpha in range(kind.shape[0]):
-        k = kind[alpha]
-        if k == SPHERE_PUNCH and punch_inv_mass > 0.0:
-            c, z = _general_contact(
-                alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-                inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-            )  # fmt: skip
-            change += c
-            size += z
-            continue
-        i = candidate[alpha]
-        nx = frame[alpha, 0, 0]
-        ny = frame[alpha, 0, 1]
-        r_i = radius[i]
-        dvx = velocity[i, 0]
-        dvy = velocity[i, 1]
-        omega = r_i * spin[i, 0]
-        j = antagonist[alpha]
-        if k == SPHERE_SPHERE:
-            r_j = radius[j]
-            dvx -= velocity[j, 0]
-            dvy -= velocity[j, 1]
-            omega += r_j * spin[j, 0]
-        elif k == SPHERE_PUNCH:
-            dvx -= punch_velocity[0]
-            dvy -= punch_velocity[1]
-        u_n = dvx * nx + dvy * ny
-        u_t = -dvx * ny + dvy * nx - omega
-        wn = w_n[alpha]
-        wt = w_t[alpha]
-        rn_old = impulse[alpha, 0]
-        rt_old = impulse[alpha, 1]
-        b_n = u_n - wn * rn_old + shift[alpha]
-        b_t = u_t - wt * rt_old
-        # The exact local solution (solve_diagonal_exact, written out for d = 2).
-        if b_n >= 0.0:
-            rn = 0.0
-            rt = 0.0
-            status[alpha] = STATUS_NO_CONTACT
-        else:
-            rn = -b_n / wn
-            limit = friction[alpha] * rn
-            rt = -b_t / wt
-            if abs(rt) <= limit:
-                status[alpha] = STATUS_STICK
-            else:
-                rt = -limit if b_t > 0.0 else limit
-                status[alpha] = STATUS_SLIP
-        d_n = rn - rn_old
-        d_t = rt - rt_old
-        impulse[alpha, 0] = rn
-        impulse[alpha, 1] = rt
-        change += d_n * d_n + d_t * d_t
-        size += rn * rn + rt * rt
-        if d_n == 0.0 and d_t == 0.0:
-            continue
-        px = d_n * nx - d_t * ny
-        py = d_n * ny + d_t * nx
-        velocity[i, 0] += inv_mass[i] * px
-        velocity[i, 1] += inv_mass[i] * py
-        spin[i, 0] -= r_i * inv_inertia[i] * d_t
-        if k == SPHERE_SPHERE:
-            velocity[j, 0] -= inv_mass[j] * px
-            velocity[j, 1] -= inv_mass[j] * py
-            spin[j, 0] -= radius[j] * inv_inertia[j] * d_t
-    return change, size
-
-
-@njit(**JIT)
-def _sweep_3d(
-    kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
-    inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-) -> tuple[float, float]:  # fmt: skip
-    """One Gauss–Seidel sweep in 3D, scalar code (t2 = n × t1, so n × t1 = t2, n × t2 = −t1).
-
-    With Ω = R_i ω_i + R_j ω_j: u_n = Δv·n, u_t1 = Δv·t1 − Ω·t2, u_t2 = Δv·t2 + Ω·t1; an
-    increment (d_n, d_1, d_2) changes ω_i by −R_i (d_1 t2 − d_2 t1)/I_i (and likewise j)."""
-    change = 0.0
-    size = 0.0
-    for alpha in range(kind.shape[0]):
-        k = kind[alpha]
-        if k == SPHERE_PUNCH and punch_inv_mass > 0.0:
-            c, z = _general_contact(
-                alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-                inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-            )  # fmt: skip
-            change += c
-            size += z
-            continue
-        i = candidate[alpha]
-        j = antagonist[alpha]
-        nx, ny, nz = frame[alpha, 0, 0], frame[alpha, 0, 1], frame[alpha, 0, 2]
-        ax, ay, az = frame[alpha, 1, 0], frame[alpha, 1, 1], frame[alpha, 1, 2]
-        bx, by, bz = frame[alpha, 2, 0], frame[alpha, 2, 1], frame[alpha, 2, 2]
-        r_i = radius[i]
-        dvx, dvy, dvz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
-        ox, oy, oz = r_i * spin[i, 0], r_i * spin[i, 1], r_i * spin[i, 2]
-        if k == SPHERE_SPHERE:
-            r_j = radius[j]
-            dvx -= velocity[j, 0]
-            dvy -= velocity[j, 1]
-            dvz -= velocity[j, 2]
-            ox += r_j * spin[j, 0]
-            oy += r_j * spin[j, 1]
-            oz += r_j * spin[j, 2]
-        elif k == SPHERE_PUNCH:
-            dvx -= punch_velocity[0]
-            dvy -= punch_velocity[1]
-            dvz -= punch_velocity[2]
-        u_n = dvx * nx + dvy * ny + dvz * nz
-        u_1 = dvx * ax + dvy * ay + dvz * az - (ox * bx + oy * by + oz * bz)
-        u_2 = dvx * bx + dvy * by + dvz * bz + (ox * ax + oy * ay + oz * az)
-        wn = w_n[alpha]
-        wt = w_t[alpha]
-        rn_old = impulse[alpha, 0]
-        r1_old = impulse[alpha, 1]
-        r2_old = impulse[alpha, 2]
-        b_n = u_n - wn * rn_old + shift[alpha]
-        b_1 = u_1 - wt * r1_old
-        b_2 = u_2 - wt * r2_old
-        # The exact local solution (solve_diagonal_exact, written out for d = 3).
-        if b_n >= 0.0:
-            rn = 0.0
-            r1 = 0.0
-            r2 = 0.0
-            status[alpha] = STATUS_NO_CONTACT
-        else:
-            rn = -b_n / wn
-            limit = friction[alpha] * rn
-            norm_b = math.sqrt(b_1 * b_1 + b_2 * b_2)
-            if norm_b <= limit * wt:
-                r1 = -b_1 / wt
-                r2 = -b_2 / wt
-                status[alpha] = STATUS_STICK
-            else:
-                scale = -limit / norm_b
-                r1 = scale * b_1
-                r2 = scale * b_2
-                status[alpha] = STATUS_SLIP
-        d_n = rn - rn_old
-        d_1 = r1 - r1_old
-        d_2 = r2 - r2_old
-        impulse[alpha, 0] = rn
-        impulse[alpha, 1] = r1
-        impulse[alpha, 2] = r2
-        change += d_n * d_n + d_1 * d_1 + d_2 * d_2
-        size += rn * rn + r1 * r1 + r2 * r2
-        if d_n == 0.0 and d_1 == 0.0 and d_2 == 0.0:
-            continue
-        px = d_n * nx + d_1 * ax + d_2 * bx
-        py = d_n * ny + d_1 * ay + d_2 * by
-        pz = d_n * nz + d_1 * az + d_2 * bz
-        # n × P = d_1 t2 − d_2 t1
-        qx = d_1 * bx - d_2 * ax
-        qy = d_1 * by - d_2 * ay
-        qz = d_1 * bz - d_2 * az
-        m_i = inv_mass[i]
-        s_i = r_i * inv_inertia[i]
-        velocity[i, 0] += m_i * px
-        velocity[i, 1] += m_i * py
-        velocity[i, 2] += m_i * pz
-        spin[i, 0] -= s_i * qx
-        spin[i, 1] -= s_i * qy
-        spin[i, 2] -= s_i * qz
-        if k == SPHERE_SPHERE:
-            m_j = inv_mass[j]
-            s_j = radius[j] * inv_inertia[j]
-            velocity[j, 0] -= m_j * px
-            velocity[j, 1] -= m_j * py
-            velocity[j, 2] -= m_j * pz
-            spin[j, 0] -= s_j * qx
-            spin[j, 1] -= s_j * qy
-            spin[j, 2] -= s_j * qz
-    return change, size
-
-
-@njit(**JIT)
 def _general_contact(
     alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
     inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
@@ -579,11 +336,11 @@ def apply_impulses(
 
 @njit(**JIT)
 def _status_of(r: np.ndarray, mu: float) -> int:
-    """Status of a local impulse: 0 no contact, 1 stick (inside the cone), 2 slip (on it)."""
+    """Status of a local impulse: no contact, stick (inside the cone) or slip (on it)."""
     if r[0] <= 0.0:
-        return 0
+        return STATUS_NO_CONTACT
     norm_t = 0.0
     for k in range(1, r.shape[0]):
         norm_t += r[k] * r[k]
     norm_t = math.sqrt(norm_t)
-    return 2 if norm_t >= mu * r[0] * (1.0 - 1e-12) else 1
+    return STATUS_SLIP if norm_t >= mu * r[0] * (1.0 - 1e-12) else STATUS_STICK

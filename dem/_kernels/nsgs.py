@@ -30,7 +30,7 @@ __all__ = [
     "LOCAL_ITERATED",
     "diagonal_blocks",
     "natural_map_error",
-    "nsgs_sweeps",
+    "sweep_until_natural_map",
 ]
 
 # How each contact's local problem is solved (an integer id per contact, STYLE rule 4).
@@ -105,7 +105,7 @@ def natural_map_error(
 
 
 @njit(**JIT)
-def nsgs_sweeps(
+def sweep_until_natural_map(
     indptr: np.ndarray,
     indices: np.ndarray,
     data: np.ndarray,
@@ -127,7 +127,11 @@ def nsgs_sweeps(
     local_max_iterations: int,
     start_error: float,
 ) -> tuple[int, float, int]:
-    """Up to ``n_sweeps`` Gauss–Seidel sweeps over the contacts, stopping at convergence.
+    """Up to ``n_sweeps`` Gauss–Seidel sweeps over the contacts, stopping on the natural map.
+
+    The stopping rule is the natural-map error of Siconos (below); the simulation's
+    sweeps (:func:`dem._kernels.gauss_seidel.sweep_until_change`) stop on the relative
+    change of the impulses instead, on bodies rather than on a Delassus matrix.
 
     A sweep visits the contacts in order. For contact α (rows s = d·α … s + d − 1)
 

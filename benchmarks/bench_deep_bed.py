@@ -1,0 +1,248 @@
+"""Deep beds stall Gauss–Seidel: sweeps a step of the NSCD solver's variants on a deposition.
+
+    python benchmarks/bench_deep_bed.py [--size quick|2100|8800] [--steps K]
+        [--variants NAME ...] [--out DIR] [--record]
+
+The scene (built from a seed, so every run deposits the same bed): monodisperse steel
+spheres of 6.4 mm (R = 3.2 mm) in a narrow box, from ``punch_3d``'s materials, dropped as
+a loose lattice and deposited under gravity for a fixed number of 1 ms steps. Sizes:
+``quick`` about 600 spheres in 0.03 × 0.03 m (about 0.15 m deep), ``2100`` the issue's
+2100 spheres in 0.05 × 0.05 m (0.22 m deep), ``8800`` 8800 in 0.105 × 0.1 m.
+
+Each variant of :class:`dem.nscd.NscdParameters` (sweep order, symmetric sweeps,
+relaxation, parallel colours) deposits the same bed for the same steps, one after the
+other in one process. Reported per variant: sweeps a step (mean, 95th percentile), steps
+at the cap (``mechanics.max_iterations``) and unconverged, the largest law violation,
+wall and CPU time, the bed's height at the end; and its **accuracy** against a
+tight-tolerance reference on common states: at a few steps of the baseline run the state
+is saved, each variant solves the next step from it, and the velocities are compared with
+those of a solve to tolerance 1e-9 (from the same state, table order). The error is
+reported as the position error it leaves in one step, max |v − v_ref| Δt / R (rms beside).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import resource
+import sys
+import time
+from dataclasses import replace
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import append_results, machine, markdown_table  # noqa: E402
+
+from cases import CASES_DIR, load_case  # noqa: E402
+from dem.build import build_scene  # noqa: E402
+from dem.detection import Detector  # noqa: E402
+from dem.nscd import NscdParameters, nscd_step  # noqa: E402
+
+RADIUS = 3.2e-3  # m: spheres of 6.4 mm
+#: Size name → (particles, box width, box depth [m], steps of the deposition).
+SIZES = {
+    "quick": (600, 0.03, 0.03, 400),
+    "2100": (2100, 0.05, 0.05, 600),
+    "8800": (8800, 0.105, 0.1, 600),
+}
+#: The variants (NscdParameters keyword overrides); "baseline" is today's default.
+VARIANTS = {
+    "baseline": {},
+    "upward": {"sweep_order": "upward"},
+    "downward": {"sweep_order": "downward"},
+    "symmetric": {"symmetric": True},
+    "upward+symmetric": {"sweep_order": "upward", "symmetric": True},
+    "omega 1.3": {"relaxation": 1.3},
+    "upward+omega 1.3": {"sweep_order": "upward", "relaxation": 1.3},
+    "upward+symmetric+omega 1.3": {"sweep_order": "upward", "symmetric": True, "relaxation": 1.3},
+    "parallel": {"parallel": True},
+    "upward+parallel": {"sweep_order": "upward", "parallel": True},
+}
+#: Tolerance of the reference solve of a step (the default is 1e-4).
+REFERENCE_TOLERANCE = 1e-7
+REFERENCE_CAP = 50_000
+
+
+def deep_bed_case(count: int, width: float, depth: float, seed: int = 20261217):
+    """The deep-bed case: ``punch_3d``'s steel and contact laws, ``count`` spheres of
+    6.4 mm dropped as a loose lattice into a box ``width`` × ``depth`` tall enough for it."""
+    spacing = 2.0 * RADIUS * 1.05
+    per_layer = math.floor(width / spacing) * math.floor(depth / spacing)
+    height = 1.15 * math.ceil(count / per_layer) * spacing + 0.02
+    overrides = [
+        f"particles.count={count}",
+        f"particles.radius_min={RADIUS}",
+        f"particles.radius_max={RADIUS}",
+        f"box.size=[{width}, {depth}, {height:.4f}]",
+        f"case.seed={seed}",
+        "heat.enabled=false",
+        "run.duration=0",
+        "particles.initial=loose",
+    ]
+    return load_case(CASES_DIR / "punch_3d.toml", overrides)
+
+
+def parameters_of(case, **overrides) -> NscdParameters:
+    """The case's NSCD parameters for a deposition (punch held), with ``overrides``."""
+    mechanics = case.mechanics
+    base = NscdParameters(
+        dt=mechanics.dt,
+        theta=mechanics.theta,
+        tolerance=mechanics.tolerance,
+        max_iterations=mechanics.max_iterations,
+        alert_distance=case.detection.alert_distance,
+        overlap_correction=mechanics.overlap_correction,
+        drive_punch=False,
+    )
+    return replace(base, **overrides)
+
+
+def start(case):
+    """The scene (its punch removed: a deposition) and its detector."""
+    scene = build_scene(case)
+    scene.punch = None
+    detector = Detector(scene.dim, scene.box, case.detection.alert_distance, case.detection.skin)
+    return scene, detector
+
+
+def deposit(case, params: NscdParameters, steps: int, keep: tuple[int, ...] = ()) -> dict:
+    """Deposit for ``steps`` steps; per-step sweeps and flags, and copies of the state
+    before the steps in ``keep`` (for the accuracy check)."""
+    scene, detector = start(case)
+    iterations = np.zeros(steps, dtype=np.int64)
+    converged = np.zeros(steps, dtype=bool)
+    violation = np.zeros(steps)
+    solved = np.zeros(steps, dtype=np.int64)
+    states = {}
+    wall, cpu = time.perf_counter(), time.process_time()
+    for k in range(steps):
+        if k in keep:
+            states[k] = copy.deepcopy((scene, detector))
+        report = nscd_step(scene, detector, params)
+        iterations[k] = report.iterations
+        converged[k] = report.converged
+        violation[k] = report.violation
+        solved[k] = report.solved
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    top = float(np.max(scene.bodies.position[:, -1] + scene.bodies.radius))
+    speed = float(np.sqrt(np.max(np.sum(scene.bodies.velocity**2, axis=1))))
+    return {
+        "iterations": iterations, "converged": converged, "violation": violation,
+        "solved": solved, "states": states, "wall": wall, "cpu": cpu, "top": top,
+        "speed": speed,
+    }  # fmt: skip
+
+
+def step_from(state, params: NscdParameters) -> tuple[np.ndarray, int]:
+    """Velocities after one step from a saved (scene, detector), and its sweeps."""
+    scene, detector = copy.deepcopy(state)
+    report = nscd_step(scene, detector, params)
+    return scene.bodies.velocity.copy(), report.iterations
+
+
+def accuracy(states: dict, case, variants: dict) -> dict:
+    """Per variant: the largest and the rms one-step position error (in radii) against the
+    tight reference, over the saved states, and the sweeps those steps took."""
+    reference = parameters_of(case, tolerance=REFERENCE_TOLERANCE, max_iterations=REFERENCE_CAP)
+    dt = reference.dt
+    references = {k: step_from(state, reference) for k, state in states.items()}
+    result = {}
+    for name, overrides in variants.items():
+        params = parameters_of(case, **overrides)
+        worst, squares, count, sweeps = 0.0, 0.0, 0, []
+        for k, state in states.items():
+            velocity, taken = step_from(state, params)
+            error = np.linalg.norm(velocity - references[k][0], axis=1) * dt / RADIUS
+            worst = max(worst, float(error.max()))
+            squares += float(np.sum(error**2))
+            count += error.size
+            sweeps.append(taken)
+        result[name] = (worst, math.sqrt(squares / max(count, 1)), sweeps)
+    result["reference sweeps"] = [references[k][1] for k in states]
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", choices=sorted(SIZES), default="quick")
+    parser.add_argument("--steps", type=int, default=None, help="deposition steps")
+    parser.add_argument("--variants", nargs="*", default=None, choices=sorted(VARIANTS))
+    parser.add_argument("--samples", type=int, default=4, help="states for the accuracy check")
+    parser.add_argument("--out", type=Path, default=Path("bench-results/deep_bed"))
+    parser.add_argument("--record", action="store_true", help="append to benchmarks/RESULTS.md")
+    args = parser.parse_args(argv)
+    count, width, depth, steps = SIZES[args.size]
+    steps = args.steps or steps
+    names = args.variants or list(VARIANTS)
+    variants = {name: VARIANTS[name] for name in names}
+    case = deep_bed_case(count, width, depth)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    # Compile (or load) the kernels apart from the timings: two steps of every variant.
+    compile_started = time.perf_counter()
+    for overrides in variants.values():
+        deposit(case, parameters_of(case, **overrides), 2)
+    compile_time = time.perf_counter() - compile_started
+
+    keep = tuple(int(k) for k in np.linspace(steps // 5, steps - 1, args.samples))
+    rows, runs = [], {}
+    cap = parameters_of(case).max_iterations
+    for name, overrides in variants.items():
+        run = deposit(case, parameters_of(case, **overrides), steps, keep if not runs else ())
+        runs[name] = run
+        sweeps = run["iterations"]
+        print(f"{name}: mean {sweeps.mean():.0f} sweeps a step, {run['wall']:.1f} s", flush=True)
+        rows.append({
+            "variant": name,
+            "sweeps/step mean": float(sweeps.mean()),
+            "p95": float(np.percentile(sweeps, 95)),
+            "at cap": int(np.count_nonzero(sweeps >= cap)),
+            "unconverged": int(np.count_nonzero(~run["converged"])),
+            "max violation [m/s]": float(run["violation"].max()),
+            "bed top [m]": run["top"],
+            "wall [s]": run["wall"],
+            "CPU [s]": run["cpu"],
+        })  # fmt: skip
+    states = runs[next(iter(runs))]["states"]
+    errors = accuracy(states, case, variants)
+    for row in rows:
+        worst, rms, sweeps = errors[row["variant"]]
+        row["1-step error max [R]"] = worst
+        row["rms [R]"] = rms
+        row["sweeps of those steps"] = " ".join(str(s) for s in sweeps)
+    table = markdown_table(rows)
+    memory = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    with open("/proc/loadavg") as file:
+        load = file.read().split()[:3]
+    header = [
+        f"## Deep bed: NSGS variants on a deposition ({args.size}: {count} spheres of 6.4 mm in "
+        f"{width} × {depth} m, {steps} steps of 1 ms)",
+        "",
+        f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC; {machine()}; load average {' '.join(load)}; "
+        f"one run each, side by side in one process; compile {compile_time:.1f} s apart; "
+        f"peak memory {memory:.0f} MB. Cap {cap} sweeps a step (all solves of a step together). "
+        f"Accuracy: one step from the baseline's states before steps {list(keep)}, against "
+        f"tolerance {REFERENCE_TOLERANCE:g} (reference sweeps {errors['reference sweeps']}).",
+        "",
+    ]
+    text = "\n".join(header + [table, ""])
+    (args.out / f"deep_bed_{args.size}.md").write_text(text, encoding="utf-8")
+    print(text)
+    np.savez(
+        args.out / f"deep_bed_{args.size}.npz",
+        **{name.replace(" ", "_"): run["iterations"] for name, run in runs.items()},
+    )
+    if args.record:
+        append_results(header + [table, ""])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
