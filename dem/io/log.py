@@ -46,11 +46,14 @@ COLUMN_UNITS = {
     "step": "",  # steps taken when the row is written
     "time": "s",
     "kinetic_energy": "J",  # translational + rotational, of the particles
-    "contacts": "",  # rows of the candidate table
-    "active_contacts": "",  # candidates with a status other than no-contact
-    "iterations": "",  # NSGS sweeps of the step
+    # The two contact counts, as the run writes them (dem.nscd.StepReport): the names are
+    # historical and kept while the run loop writes them; see docs/state-format.md.
+    "contacts": "",  # loaded contacts: candidates with r_n > 0 (StepReport.contacts)
+    "active_contacts": "",  # solved candidates: within the alert distance, or predicted
+    # to close within the step, so entered in the solver (StepReport.solved)
+    "iterations": "",  # NSGS sweeps of the step, all its solves together (≤ max_iterations)
     "residual": "1",  # the solver's convergence measure at exit (relative)
-    "converged": "",  # 1 if the criterion was met, 0 if the sweep limit was hit
+    "converged": "",  # 1 if the criterion was met within the step's sweep budget, else 0
     "punch_force": "N",  # vertical reaction of the bed on the punch
     "punch_position": "m",  # height of the punch's lower face
     "rebuilds": "",  # candidate-table rebuilds so far
