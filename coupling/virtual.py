@@ -32,7 +32,7 @@ What the experiment does with a scene that is not a conductivity sample:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
@@ -48,6 +48,7 @@ __all__ = [
     "VirtualField",
     "virtual_conductivity",
     "virtual_conductivity_field",
+    "virtual_conductivity_local",
     "virtual_experiment",
 ]
 
@@ -71,6 +72,7 @@ class VirtualConductivity:
     isolated : of those, the particles with no conducting contact
     fitted : particles in the interior fit
     dim : 2 or 3
+    temperature : (N,) the steady temperatures [K] (NaN for the removed particles)
     """
 
     conductivity: float
@@ -85,6 +87,7 @@ class VirtualConductivity:
     isolated: int
     fitted: int
     dim: int
+    temperature: np.ndarray = field(repr=False, default=None)  # type: ignore[assignment]
 
     @property
     def ratio(self) -> float:
@@ -256,6 +259,7 @@ def virtual_experiment(
         isolated=isolated,
         fitted=int(fit.sum()),
         dim=dim,
+        temperature=np.where(keep, temperature, np.nan),
     )
     return result
 
@@ -334,3 +338,95 @@ def virtual_conductivity_field(
     scale = np.sqrt(ratio)
     scaled = conductivity * scale[None, :, None] * scale[None, None, :]
     return VirtualField(scaled, ratio, experiments)
+
+
+def virtual_conductivity_local(
+    scene: Scene,
+    conductance: np.ndarray,
+    at: np.ndarray,
+    coverage: np.ndarray,
+    width: float,
+    interior: tuple[float, float] = (0.25, 0.75),
+) -> np.ndarray:
+    """K of the DEM's own network at points, from its response to imposed gradients.
+
+    The d experiments of :func:`virtual_experiment` (one per axis) give steady
+    temperatures T^(e); at each point x their heat-flux densities and temperature
+    gradients, coarse-grained with the kernel of
+    :func:`coupling.homogenise.kernel_homogenise` (the Gaussian of σ = w/√12),
+
+        q^(e)(x) = Σ_c Q_c^(e) l_c k(x − x_c) / Z(x),   Q_c = H_c (T_i − T_j), l_c = x_j − x_i
+        g^(e)(x) = the slope of T^(e) fitted by weighted least squares over the particles,
+                   weights k(x − x_i)
+
+    give K(x) = −[q^(1) … q^(d)] [g^(1) … g^(d)]⁻¹, symmetrised and with negative
+    eigenvalues set to 0. On a Bravais lattice the profiles are linear and K(x) is the
+    kernel's affine K; on a disordered network it is what the network conducts under a
+    gradient, contact by contact, where the affine K assumes every contact follows the
+    mean gradient.
+
+    Parameters
+    ----------
+    scene, conductance : as :func:`virtual_experiment`
+    at : (M, d) where K is wanted [m] (e.g. the FEM elements' centroids)
+    coverage : (M,) Z(x), the kernel's weight inside the domain
+        (``kernel_homogenise(...).coverage`` at the same points)
+    width : coarse-graining width w [m]
+
+    Returns
+    -------
+    (M, d, d) K [W/K in 2D, W/(m·K) in 3D]; NaN where the fit is singular (fewer than d + 1
+    particles in reach, or gradients that do not span the plane/space): the caller keeps
+    its affine K there.
+    """
+    from scipy.spatial import cKDTree
+
+    at = np.asarray(at, dtype=np.float64)
+    dim = scene.dim
+    sigma = width / np.sqrt(12.0)
+    cutoff = 4.0 * sigma
+    norm = (2.0 * np.pi * sigma**2) ** (-dim / 2)
+    experiments = [virtual_experiment(scene, conductance, a, interior) for a in range(dim)]
+    table, position = scene.candidates, scene.bodies.position
+    pairs = (table.kind == SPHERE_SPHERE) & (conductance > 0)
+    i, j, h = table.candidate[pairs], table.antagonist[pairs], conductance[pairs]
+    branch = position[j] - position[i]
+    middle = 0.5 * (position[i] + position[j])
+    targets = cKDTree(at)
+    near_c = targets.sparse_distance_matrix(cKDTree(middle), cutoff, output_type="coo_matrix")
+    kernel_c = norm * np.exp(-0.5 * (near_c.data / sigma) ** 2)
+    near_p = targets.sparse_distance_matrix(cKDTree(position), cutoff, output_type="coo_matrix")
+    weight_p = np.exp(-0.5 * (near_p.data / sigma) ** 2)
+    offset = position[near_p.col] - at[near_p.row]  # (nnz, d)
+    flux = np.zeros((len(at), dim, dim))  # [:, :, e] = q^(e)
+    gradient = np.zeros((len(at), dim, dim))  # [:, :, e] = g^(e)
+    for e, experiment in enumerate(experiments):
+        temperature = experiment.temperature
+        flow = h * (temperature[i] - temperature[j])
+        flow = np.where(np.isfinite(flow), flow, 0.0)  # pairs inside removed clusters
+        np.add.at(
+            flux[:, :, e], near_c.row, (kernel_c * flow[near_c.col])[:, None] * branch[near_c.col]
+        )
+        values = temperature[near_p.col]
+        known = np.isfinite(values)
+        w = np.where(known, weight_p, 0.0)
+        # Weighted least squares for T ≈ a + g·(x_i − x): normal equations per target.
+        basis = np.concatenate([np.ones((len(w), 1)), offset], axis=1)  # (nnz, d + 1)
+        normal = np.zeros((len(at), dim + 1, dim + 1))
+        right = np.zeros((len(at), dim + 1))
+        np.add.at(normal, near_p.row, w[:, None, None] * basis[:, :, None] * basis[:, None, :])
+        np.add.at(right, near_p.row, (w * np.where(known, values, 0.0))[:, None] * basis)
+        solvable = np.linalg.cond(normal) < 1e10
+        solution = np.full((len(at), dim + 1), np.nan)
+        solution[solvable] = np.linalg.solve(normal[solvable], right[solvable][..., None])[..., 0]
+        gradient[:, :, e] = solution[:, 1:]
+    flux /= np.where(coverage > 0, coverage, np.nan)[:, None, None]
+    result = np.full((len(at), dim, dim), np.nan)
+    good = np.isfinite(gradient).all(axis=(1, 2)) & (np.abs(np.linalg.det(gradient)) > 0)
+    good &= np.linalg.cond(np.where(good[:, None, None], gradient, np.eye(dim))) < 1e6
+    k = -flux[good] @ np.linalg.inv(gradient[good])
+    k = 0.5 * (k + np.swapaxes(k, 1, 2))
+    values, vectors = np.linalg.eigh(k)
+    k = vectors @ (np.clip(values, 0.0, None)[..., None] * np.swapaxes(vectors, 1, 2))
+    result[good] = k
+    return result

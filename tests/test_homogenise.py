@@ -13,7 +13,11 @@ from coupling.homogenise import (
     kernel_homogenise,
     virtual_conductivity,
 )
-from coupling.virtual import virtual_conductivity_field, virtual_experiment
+from coupling.virtual import (
+    virtual_conductivity_field,
+    virtual_conductivity_local,
+    virtual_experiment,
+)
 from dem.detection import Detector
 from dem.errors import InputError
 
@@ -288,3 +292,23 @@ def test_the_virtual_field_scales_each_axis_by_its_ratio():
     # S K S: the diagonal scaled by the ratios, the off-diagonal by their geometric mean.
     np.testing.assert_allclose(np.diag(field.conductivity[0]), np.diag(tensor[0]) * field.ratio)
     assert field.conductivity[0, 0, 1] == pytest.approx(0.5 * H * np.sqrt(np.prod(field.ratio)))
+
+
+def test_the_local_virtual_conductivity_is_the_kernel_k_on_a_lattice_and_below_it_with_disorder():
+    scene, h, _ = lattice_scene("square", 24, 24)
+    box = scene.box
+    inside = lambda x: np.all((x >= 0) & (x <= box), axis=1)  # noqa: E731
+    at = np.array([[x, y] for x in (18.6 * R, 24 * R, 29.2 * R) for y in (20 * R, 27.4 * R)])
+    fields = kernel_homogenise(scene, h, np.zeros(scene.bodies.count), at, inside, 4 * D)
+    local = virtual_conductivity_local(scene, h, at, fields.coverage, 4 * D)
+    # Linear steady profiles: the fitted gradients are exact and the smoothed flux is the
+    # kernel K times them, so the two agree to round-off.
+    np.testing.assert_allclose(local, fields.conductivity, rtol=1e-9, atol=1e-12 * H)
+    rng = np.random.default_rng(6)
+    disordered = h * rng.uniform(0.2, 1.8, h.size)
+    affine = kernel_homogenise(scene, disordered, np.zeros(scene.bodies.count), at, inside, 4 * D)
+    local = virtual_conductivity_local(scene, disordered, at, affine.coverage, 4 * D)
+    assert np.all(np.isfinite(local))
+    # The affine K is an upper bound on the network's (measured 0.89–0.96 of it here).
+    trace = lambda k: np.trace(k, axis1=1, axis2=2)  # noqa: E731
+    assert np.mean(trace(local)) < np.mean(trace(affine.conductivity))
