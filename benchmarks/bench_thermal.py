@@ -33,7 +33,7 @@ from cases import CASES_DIR, load_case  # noqa: E402
 from dem.build import build_scene  # noqa: E402
 from dem.detection import Detector  # noqa: E402
 from dem.packing import loose_packing  # noqa: E402
-from dem.simulation import Simulation  # noqa: E402
+from dem.run import Simulation  # noqa: E402
 from dem.thermal import HeatNetwork, TemperatureSchedule, ThermalParameters, ThermalStepper  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "tests"))

@@ -37,7 +37,6 @@ import math
 import statistics
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +166,7 @@ def punched(overrides: list[str] = ()):
     """``punch_2d`` from its packed state with the punch pressed in and no heating yet
     (heat.duration = 0): the Simulation, ready for a heating phase."""
     from dem.build import build_scene
-    from dem.simulation import Simulation
+    from dem.run import Simulation
 
     case = load_case(CASES_DIR / "punch_2d.toml", ["heat.duration=0", *overrides])
     simulation = Simulation(case, build_scene(case))
@@ -356,7 +355,7 @@ def naive_missing(bodies, walls, table, alert: float) -> int:
 
 def knob_detection(size: str, repeats: int) -> Study:
     from dem.build import build_scene
-    from dem.simulation import Simulation
+    from dem.run import Simulation
 
     skins = {"tiny": (5e-4,), "quick": (1e-4, 5e-4, 2e-3), "full": (5e-5, 1e-4, 2.5e-4, 5e-4,
                                                                      1e-3, 2e-3)}[size]  # fmt: skip
@@ -500,10 +499,9 @@ def knob_freeze(size: str, repeats: int) -> Study:
         samples = []
         for _ in range(repeats):
             sim = copy_of(simulation)
-            sim.case = replace(sim.case, heat=replace(sim.case.heat, dt=dt))
             sim.heat.place_probes()
             sim.start_heat_outputs()
-            samples.append(sim.heat_frozen(duration).wall_time)
+            samples.append(sim.heat_frozen(duration, dt=dt).wall_time)
         theta = (sim.scene.bodies.temperature - T_COLD) / (T_HOT - T_COLD)
         rows.append({"group": "frozen", "setting": f"frozen {dt:g} s", "dt [s]": dt,
                      "time": statistics.median(samples),

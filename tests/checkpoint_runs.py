@@ -21,8 +21,8 @@ import numpy as np
 
 from cases import CASES_DIR, load_case
 from dem.build import build_scene
+from dem.run import LOG_COLUMNS, Simulation
 from dem.rundir import RunDirectory
-from dem.simulation import LOG_COLUMNS, Simulation
 
 SMALL = [
     "particles.initial=loose",

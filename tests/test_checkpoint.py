@@ -21,7 +21,7 @@ from dem.errors import InputError
 from dem.io.checkpoint import read_checkpoint
 from dem.io.state import write_state
 from dem.progress import Progress
-from dem.simulation import Simulation
+from dem.run import Simulation
 
 
 @pytest.fixture
@@ -123,11 +123,17 @@ def test_the_checkpoint_holds_where_the_run_is(tmp_path):
         simulation.run()
     simulation.run_dir.close()
     checkpoint = read_checkpoint(tmp_path / "run" / "state" / "checkpoint.h5")
+    # One entry per part of the run (dem.run.checkpoint), plain values in the JSON meta.
     meta = checkpoint.meta
-    assert meta["stage"] == "punching" and meta["loop"]["name"] == "punching"
-    assert meta["loop"]["done"] == 30
-    assert [p["name"] for p in meta["phases"]] == ["deposition", "punching"]
+    assert set(meta) == {"run", "messages", "detector", "forces", "heat", "heat_outputs", "outputs"}
+    run = meta["run"]
+    assert run["stage"] == "punching" and run["loop"]["name"] == "punching"
+    assert run["loop"]["done"] == 30
+    assert [p["name"] for p in run["phases"]] == ["deposition", "punching"]
     assert meta["heat"]["stepper"]["steps"] == 30  # one heat step per punching step
+    # The arrays as datasets: the contact set of the loop's last step, the forces kept.
+    assert checkpoint.arrays["run"]["loop"]["previous_set"].dtype == np.int64
+    assert meta["forces"]["count"] == 20  # heat.freeze_average_steps, full after 30 steps
     assert checkpoint.scene.step == simulation.scene.step
     assert np.array_equal(checkpoint.scene.bodies.position, simulation.scene.bodies.position)
 

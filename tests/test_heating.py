@@ -11,8 +11,8 @@ import pytest
 from cases import CASES_DIR, load_case
 from dem.build import build_scene
 from dem.errors import RunError
+from dem.run import Simulation
 from dem.rundir import RunDirectory
-from dem.simulation import Simulation
 
 FLAGSHIP = CASES_DIR / "punch_2d.toml"
 

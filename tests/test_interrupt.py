@@ -21,15 +21,15 @@ from checkpoint_runs import (
     start_run,
 )
 
-import dem.simulation
+import dem.run.simulation
 from dem.io.checkpoint import read_checkpoint
 from dem.io.state import read_state
-from dem.simulation import Simulation
+from dem.run import Simulation
 
 
 def signal_at(monkeypatch, step: int, count: int):
     """Make ``count`` SIGINTs arrive just before the NSCD step that ends at ``step``."""
-    real = dem.simulation.nscd_step
+    real = dem.run.simulation.nscd_step
 
     def step_with_signals(scene, detector, parameters):
         if scene.step + 1 == step:
@@ -37,7 +37,7 @@ def signal_at(monkeypatch, step: int, count: int):
                 signal.raise_signal(signal.SIGINT)
         return real(scene, detector, parameters)
 
-    monkeypatch.setattr(dem.simulation, "nscd_step", step_with_signals)
+    monkeypatch.setattr(dem.run.simulation, "nscd_step", step_with_signals)
 
 
 def test_ctrl_c_stops_after_the_step_and_leaves_the_directory_consistent(monkeypatch, tmp_path):

@@ -5,8 +5,8 @@ whose ``/extra/checkpoint`` group holds the rest of a run's state: the phase it 
 its loop's progress, the detector's references, the thermal stepper and its ledger, the
 heat network, the contact forces kept for the frozen network's average, the outputs
 written so far. The layout is in ``docs/state-format.md`` (section "Checkpoints"); what
-goes in it is decided by :meth:`dem.simulation.Simulation.write_checkpoint`, which hands
-this module two things:
+goes in it is decided by :mod:`dem.run.checkpoint` (the state of each part of the run),
+which hands this module two things:
 
 * ``meta``: a JSON-able mapping of plain values (stage, counters, summaries, ledger). It is
   stored as one JSON string: Python writes a float with ``repr`` and reads it back as the
@@ -42,8 +42,9 @@ __all__ = [
 
 #: Value of ``/extra/checkpoint/format``.
 CHECKPOINT_FORMAT = "demfem-checkpoint"
-#: Value of ``/extra/checkpoint/version``; bumped on any incompatible change.
-CHECKPOINT_VERSION = 1
+#: Value of ``/extra/checkpoint/version``; bumped on any incompatible change (2: one entry
+#: per part of the run, dem.run.checkpoint).
+CHECKPOINT_VERSION = 2
 
 
 @dataclass
@@ -92,11 +93,11 @@ def read_checkpoint(path: str | os.PathLike) -> Checkpoint:
     if not isinstance(record, dict) or record.get("format") != CHECKPOINT_FORMAT:
         raise InputError(str(path), "/extra/checkpoint", "not a checkpoint (a plain state file?)")
     version = record.get("version")
-    if not isinstance(version, int) or not 1 <= version <= CHECKPOINT_VERSION:
+    if version != CHECKPOINT_VERSION:
         raise InputError(
             str(path),
             version,
-            f"unsupported checkpoint version (this reader knows 1 to {CHECKPOINT_VERSION})",
+            f"unsupported checkpoint version (this reader knows version {CHECKPOINT_VERSION})",
         )
     try:
         meta = json.loads(record["meta"])

@@ -1,0 +1,272 @@
+"""The run's writers: the step CSV, the heat CSV, and the frames (state files and VTU).
+
+Each writer writes into the run directory, or does nothing without one (a run in a test or
+a notebook), and has the same four verbs:
+
+* ``write`` — one row, or one frame;
+* ``state()`` / ``restore(state)`` — what a checkpoint keeps of it (bytes written, frames
+  listed), and taking it up again on resuming, which cuts the output back to the checkpoint;
+* ``truncate_to`` — that cut: rows or frames written after a checkpoint go;
+* ``seal()`` — leave the output consistent (closed CSV, PVDs listing exactly the VTU files
+  present), at the end of a run and on an interruption.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from dem.errors import InputError
+from dem.io.log import DEFAULT_COLUMNS, StepLog
+from dem.io.state import write_state
+from dem.io.vtk import VtkSeriesWriter, write_pvd
+from dem.nscd import StepReport
+from dem.run.guards import kinetic_energy
+from dem.rundir import RunDirectory
+from dem.scene import Scene
+
+__all__ = ["LOG_COLUMNS", "CsvWriter", "FrameWriter", "HeatOutputs", "StepWriter"]
+
+#: The per-step log's columns: the mechanics' own, then the phase and the smallest gap.
+LOG_COLUMNS = (*DEFAULT_COLUMNS, "phase", "min_gap", "violation", "widened_skin")
+
+
+class CsvWriter:
+    """A CSV log (:class:`dem.io.log.StepLog`) that a checkpoint can cut back.
+
+    Parameters
+    ----------
+    path : the file, or None to write nothing
+    """
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self._log: StepLog | None = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._log is not None and not self._log.closed
+
+    def open(self, columns: tuple[str, ...], append: bool = False) -> None:
+        """Start the file with its header (or, ``append``, continue it)."""
+        if self.path is not None:
+            self._log = StepLog(self.path, columns, append=append)
+
+    def write(self, row: Mapping[str, object]) -> None:
+        if self._log is not None:
+            self._log.write(row)
+
+    def state(self) -> dict:
+        """``bytes``: the file's size with every row flushed (None: not open)."""
+        if self._log is None:
+            return {"bytes": None}
+        self._log.flush()
+        return {"bytes": self._log.path.stat().st_size}
+
+    def restore(self, state: dict, columns: tuple[str, ...]) -> None:
+        """Cut the file back to ``state`` and continue it (nothing when it was not open)."""
+        if state["bytes"] is None or self.path is None:
+            return
+        self.truncate_to(state["bytes"])
+        self.open(columns, append=True)
+
+    def truncate_to(self, size: int) -> None:
+        """Cut the file back to ``size`` bytes (rows written after a checkpoint go)."""
+        path = self.path
+        if path is None or not path.is_file():
+            return
+        if path.stat().st_size < size:
+            raise InputError(
+                str(path), path.stat().st_size, f"is shorter than at the checkpoint ({size} bytes)"
+            )
+        os.truncate(path, size)
+
+    def seal(self) -> None:
+        """Flush and close the file."""
+        if self._log is not None:
+            self._log.close()
+
+
+class StepWriter(CsvWriter):
+    """``steps.csv``: one row of :data:`LOG_COLUMNS` per NSCD step."""
+
+    def write_step(self, scene: Scene, report: StepReport, phase: str, rebuilds: int) -> None:
+        """The row of the step just taken (``rebuilds``: the detector's count so far)."""
+        if self._log is None:
+            return
+        punch = scene.punch
+        self._log.write(
+            {
+                "step": scene.step,
+                "time": scene.time,
+                "kinetic_energy": kinetic_energy(scene),
+                "contacts": report.contacts,
+                "active_contacts": report.solved,
+                "iterations": report.iterations,
+                "residual": report.residual,
+                "converged": report.converged,
+                "punch_force": report.punch_force if punch is not None else None,
+                "punch_position": punch.face_height if punch is not None else None,
+                "rebuilds": rebuilds,
+                "phase": phase,
+                "min_gap": report.min_gap if math.isfinite(report.min_gap) else None,
+                "violation": report.violation,
+                "widened_skin": report.widened_skin,
+            }
+        )
+
+
+class FrameWriter:
+    """State files (``state/state_NNNNNN.h5`` by step while the mechanics runs,
+    ``state/heat_NNNN.h5`` by heat output) and, with ``output.vtu``, a VTU frame of the
+    particles and the contacts beside each (``vtk/*.pvd``).
+
+    Parameters
+    ----------
+    run_dir : the run directory, or None to write nothing
+    vtu : whether VTU frames are written
+    dt : the mechanical step [s] (contact forces are impulse / dt)
+    """
+
+    def __init__(self, run_dir: RunDirectory | None, vtu: bool, dt: float) -> None:
+        self.run_dir = run_dir
+        self.dt = dt
+        self.vtk = VtkSeriesWriter(run_dir.vtk_dir) if run_dir is not None and vtu else None
+        #: Heat-output state files written so far.
+        self.heat_frames = 0
+
+    def write(
+        self,
+        scene: Scene,
+        contact_data: Callable[[], Mapping[str, np.ndarray] | None] | None = None,
+        heat_output: bool = False,
+    ) -> None:
+        """A state file of ``scene`` and, unless one was written at this time already, a VTU
+        frame (``contact_data()``: per-candidate arrays to draw, asked only then)."""
+        if self.run_dir is None:
+            return
+        if heat_output:
+            path = self.run_dir.path / "state" / f"heat_{self.heat_frames:04d}.h5"
+            self.heat_frames += 1
+        else:
+            path = self.run_dir.state_path(scene.step)
+        write_state(path, scene)
+        vtk = self.vtk
+        if vtk is not None and (not vtk.frames or vtk.frames[-1] != scene.time):
+            data = contact_data() if contact_data is not None else None
+            vtk.write(scene, self.dt, contact_data=data)
+
+    def write_last_good(self, scene: Scene) -> str:
+        """Write ``scene`` as ``state/last_good.h5`` (the state before a failed step);
+        returns where it went, for the message."""
+        if self.run_dir is None:
+            return "not written (no run directory)"
+        path = self.run_dir.path / "state" / "last_good.h5"
+        write_state(path, scene)
+        return f"written to {path}"
+
+    def state(self) -> dict:
+        """``heat_frames`` written and the VTU frames' times (None without VTU)."""
+        return {
+            "heat_frames": self.heat_frames,
+            "vtk_frames": None if self.vtk is None else list(self.vtk.frames),
+        }
+
+    def restore(self, state: dict, step: int) -> None:
+        """Take up the series of ``state`` at ``step``: later frames go (:meth:`truncate_to`)."""
+        self.heat_frames = int(state["heat_frames"])
+        if self.vtk is not None:
+            self.vtk.frames = list(state["vtk_frames"] or [])
+        self.truncate_to(step, self.heat_frames)
+
+    def truncate_to(self, step: int, heat_frames: int) -> None:
+        """Remove the state files after ``step`` and from heat output ``heat_frames`` on, and
+        the VTU files the series does not list."""
+        self.seal()
+        if self.run_dir is None:
+            return
+        state_dir = self.run_dir.path / "state"
+        for path in state_dir.glob("state_*.h5"):
+            match = re.fullmatch(r"state_(\d+)\.h5", path.name)
+            if match and int(match.group(1)) > step:
+                path.unlink()
+        for path in state_dir.glob("heat_*.h5"):
+            match = re.fullmatch(r"heat_(\d+)\.h5", path.name)
+            if match and int(match.group(1)) >= heat_frames:
+                path.unlink()
+
+    def seal(self) -> None:
+        """Make the VTK series consistent: the PVDs list the frames written, and no VTU file
+        of a frame they do not list is left (one cut short by an interruption)."""
+        vtk = self.vtk
+        if vtk is None:
+            return
+        count = len(vtk.frames)
+        for series, pvd in (("particles", vtk.particles_pvd), ("contacts", vtk.contacts_pvd)):
+            pattern = re.compile(re.escape(f"{vtk.prefix}{series}_") + r"(\d+)\.vtu")
+            for path in vtk.directory.glob(f"{vtk.prefix}{series}_*.vtu"):
+                match = pattern.fullmatch(path.name)
+                if match and int(match.group(1)) >= count:
+                    path.unlink()
+            if count or pvd.exists():
+                write_pvd(pvd, [(t, vtk.file_name(series, k)) for k, t in enumerate(vtk.frames)])
+
+
+class HeatOutputs:
+    """The heating's outputs kept in memory, and their clock.
+
+    Parameters
+    ----------
+    interval : heat time between two outputs [s] (``heat.output_interval``)
+
+    Attributes
+    ----------
+    started : whether the outputs have started (with the heating)
+    next : heat time of the next output [s]
+    rows : one entry per output: the heat.csv row, and ``"temperature"`` (N,) [K]
+    """
+
+    def __init__(self, interval: float) -> None:
+        self.interval = interval
+        self.started = False
+        self.next = 0.0
+        self.rows: list[dict] = []
+
+    def start(self, time: float) -> None:
+        """The first output is due at heat time ``time`` [s]."""
+        self.started = True
+        self.next = time
+
+    def due(self, time: float) -> bool:
+        """Whether an output is due at heat time ``time`` [s]."""
+        return self.started and time >= self.next - 1e-9
+
+    def add(self, row: Mapping[str, float], temperature: np.ndarray) -> dict:
+        """Keep the output ``row`` with a copy of ``temperature`` [K]; returns the entry."""
+        self.next += self.interval
+        entry = {**row, "temperature": temperature.copy()}
+        self.rows.append(entry)
+        return entry
+
+    def state(self) -> dict:
+        return {
+            "started": self.started,
+            "next": self.next,
+            "rows": [{k: v for k, v in row.items() if k != "temperature"} for row in self.rows],
+            "temperature": np.stack([row["temperature"] for row in self.rows])
+            if self.rows
+            else None,
+        }
+
+    def restore(self, state: dict) -> None:
+        self.started = bool(state["started"])
+        self.next = float(state["next"])
+        temperature = state["temperature"]
+        self.rows = [
+            {**row, "temperature": np.array(temperature[k])} for k, row in enumerate(state["rows"])
+        ]
