@@ -39,6 +39,7 @@ kind, case, function and the settings, as canonical JSON). **Output** (``--out D
     DIR/points/ID.json    one per finished point (status, settings, metrics, results,
                           error and traceback of a failed point, elapsed time, host)
     DIR/results.csv       one row per point in the study's order, rewritten as points end
+                          (columns and units: :func:`write_table`)
     DIR/runs/ID/          the run directory of a run or compare point
 
 A point's JSON is written the moment it ends (atomically: a write interrupted leaves no
@@ -62,6 +63,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import fnmatch
 import hashlib
 import importlib
 import importlib.util
@@ -71,6 +73,7 @@ import json
 import math
 import os
 import platform
+import re
 import sys
 import threading
 import time
@@ -83,6 +86,7 @@ from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError
 
 __all__ = [
     "KINDS",
+    "RUN_UNITS",
     "Point",
     "Study",
     "SweepSummary",
@@ -95,7 +99,9 @@ __all__ = [
     "register",
     "run_point",
     "run_results",
+    "metric_unit",
     "run_sweep",
+    "table_units",
     "write_table",
 ]
 
@@ -104,6 +110,8 @@ KINDS = ("run", "compare", "function")
 _STUDY_KEYS = {"name", "description", "case", "smoke", "kind", "function", "combine", "metrics"}
 _SECTIONS = {"study", "fixed", "parameters", "zip"}
 _GRID_KEYS = {"start", "stop", "num", "spacing"}
+#: Columns of results.csv besides the varied keys and the metrics (write_table).
+_COLUMNS = ("id", "status", "elapsed", "failure")
 #: Points in one worker process run one at a time (module docstring).
 _POINT_LOCK = threading.Lock()
 
@@ -228,6 +236,7 @@ def parse_study(text: str, path: str | Path, *, check_cases: bool = True) -> Stu
         isinstance(metrics, list) and metrics and all(isinstance(m, str) and m for m in metrics)
     ):
         raise InputError("study.metrics", metrics, "a non-empty list of dotted paths")
+    _check_columns(metrics, [*_table(raw, "parameters"), *_table(raw, "zip")])
     fixed = _table(raw, "fixed")
     parameters = {
         key: _values(f"parameters.{key}", value) for key, value in _table(raw, "parameters").items()
@@ -273,6 +282,21 @@ def parse_study(text: str, path: str | Path, *, check_cases: bool = True) -> Stu
     if kind == "function":
         _resolve_function(function, result.source.parent)
     return result
+
+
+def _check_columns(metrics: list[str], varied: list[str]) -> None:
+    """Every column of results.csv has its own name (the table's readers key by name)."""
+    taken = {name: "a column of results.csv" for name in _COLUMNS}
+    taken.update({key: "a varied key" for key in varied})
+    seen: set[str] = set()
+    for metric in metrics:
+        if metric in seen:
+            raise InputError("study.metrics", metric, "is listed twice")
+        if metric in taken:
+            raise InputError(
+                "study.metrics", metric, f"is also {taken[metric]}: a column needs its own name"
+            )
+        seen.add(metric)
 
 
 def point_id(identity: dict) -> str:
@@ -438,9 +462,28 @@ def quiet(run_dir):
     import logging
 
     for handler in list(run_dir.logger.handlers):
-        if type(handler) is logging.StreamHandler:  # not its FileHandler subclass
+        # Every handler but the file's: a StreamHandler, or dem.progress's console handler.
+        if not isinstance(handler, logging.FileHandler):
             run_dir.logger.removeHandler(handler)
     return run_dir
+
+
+#: Units of :func:`run_results` (dotted path or pattern -> unit; "count", "1" a ratio).
+RUN_UNITS = {
+    "particles": "count",
+    "phases.*": "count",
+    "phases.*.simulated_time": "s",
+    "phases.*.wall_time": "s",
+    "phases.*.at_rest": "",
+    "phases.*.punch_force": "N",
+    "heat.*": "J",
+    "heat.time": "s",
+    "heat.*_heat_flow": "W",
+    "heat.T_*": "K",
+    "theta.*": "1",
+    "series.time": "s",
+    "series.punch_heat_flow": "W",
+}
 
 
 def run_results(case, simulation) -> dict:
@@ -451,9 +494,14 @@ def run_results(case, simulation) -> dict:
     ``heat.*`` the last heat output (``time`` [s], ``stored``, ``reservoir_punch``, ``air``
     … [J], ``punch_heat_flow`` [W], ``T_<probe>`` [K]); ``theta.<probe>`` θ = (T − T₀) /
     (T_punch − T₀) at the probes at the end; ``series.time`` and ``series.punch_heat_flow``
-    over the heat outputs; ``particles`` the count.
+    over the heat outputs; ``particles`` the count; ``units`` the unit of each (dotted
+    paths, ``*`` any key; the most specific pattern applies: :func:`metric_unit`).
     """
-    results: dict = {"particles": int(simulation.scene.bodies.count), "phases": {}}
+    results: dict = {
+        "particles": int(simulation.scene.bodies.count),
+        "phases": {},
+        "units": dict(RUN_UNITS),
+    }
     for phase in simulation.phases:
         results["phases"][phase.name] = {
             key: getattr(phase, key)
@@ -693,10 +741,30 @@ def _read_records(out: Path, study: Study) -> dict:
 
 def write_table(study: Study, records: dict, path: Path) -> None:
     """results.csv: one row per point in the study's order (points not finished have
-    status "todo"); list and table values as JSON text."""
+    status "todo").
+
+    Columns: ``id``, ``status`` (done, failed, todo), the varied keys, the metrics,
+    ``elapsed [s]`` (the point's wall time) and ``failure`` (the error of a failed point).
+    Every name is unique (:func:`parse_study` refuses a metric named like another column).
+    A metric's header carries its unit in brackets, ``heat.punch_heat_flow [W]``, where
+    the points' results say it (:func:`metric_unit`). Cells hold plain numbers (numpy
+    scalars converted, floats as their shortest round-trip text, ``nan``/``inf`` as
+    such), ``true``/``false``, text, or lists and tables as JSON text; empty for a value
+    the point does not have.
+    """
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["id", "status", *study.varied_keys, *study.metrics, "elapsed_s", "error"])
+    units = _units(study, records)
+    writer.writerow(
+        [
+            "id",
+            "status",
+            *study.varied_keys,
+            *(f"{m} [{units[m]}]" if units.get(m) else m for m in study.metrics),
+            "elapsed [s]",
+            "failure",
+        ]
+    )
     for point in study.points:
         record = records.get(point.id, {})
         metrics = record.get("metrics", {})
@@ -715,18 +783,77 @@ def write_table(study: Study, records: dict, path: Path) -> None:
 
 
 def read_table(path: str | Path) -> list[dict]:
-    """results.csv as a list of rows (strings)."""
+    """results.csv as a list of rows (strings), keyed by the column names without their
+    units (``heat.punch_heat_flow``, ``elapsed``); :func:`table_units` gives the units."""
     with open(path, newline="", encoding="utf-8") as handle:
-        return list(csv.DictReader(handle))
+        reader = csv.reader(handle)
+        header = [_UNIT.sub("", name) for name in next(reader)]
+        return [dict(zip(header, row, strict=True)) for row in reader]
+
+
+def table_units(path: str | Path) -> dict[str, str]:
+    """The units in results.csv's header: column name -> unit (columns with one only)."""
+    with open(path, newline="", encoding="utf-8") as handle:
+        header = next(csv.reader(handle))
+    return {
+        _UNIT.sub("", name): match.group(1)
+        for name in header
+        if (match := _UNIT.search(name)) is not None
+    }
+
+
+_UNIT = re.compile(r" \[([^\]]*)\]$")
+
+
+def metric_unit(results: dict, path: str) -> str | None:
+    """The unit of the metric ``path`` from a point's results: their ``units`` table
+    (dotted path or ``fnmatch`` pattern -> unit, as ``metrics.json`` and
+    :func:`run_results` have it; the most specific pattern wins). An explanation in
+    parentheses is dropped (``1 (θ errors)`` → ``1``); a compound entry (``…; …``) gives
+    no unit."""
+    units = results.get("units") if isinstance(results, dict) else None
+    if not isinstance(units, dict):
+        return None
+    unit = units.get(path)
+    if unit is None:
+        matches = [p for p in units if fnmatch.fnmatchcase(path, p)]
+        if not matches:
+            return None
+        unit = units[max(matches, key=lambda p: len(p.replace("*", "")))]
+    if not isinstance(unit, str) or ";" in unit:
+        return None
+    return re.sub(r"\s*\(.*\)\s*$", "", unit).strip() or None
+
+
+def _units(study: Study, records: dict) -> dict[str, str]:
+    """Each metric's unit, from the first finished point that gives one."""
+    units: dict[str, str] = {}
+    for point in study.points:
+        results = records.get(point.id, {}).get("results")
+        if not results:
+            continue
+        for metric in study.metrics:
+            if metric not in units and (unit := metric_unit(results, metric)):
+                units[metric] = unit
+    return units
 
 
 def _cell(value) -> str:
+    """A value as a CSV cell (write_table): plain numbers, never ``np.float64(…)``."""
+    import numpy as np
+
+    if isinstance(value, np.generic | np.ndarray):
+        value = value.tolist()
     if value is None:
         return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, float):
         return repr(value)
-    if isinstance(value, list | dict | bool):
-        return json.dumps(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, list | tuple | dict):
+        return json.dumps(value, default=_json_default)
     return str(value)
 
 

@@ -1,27 +1,94 @@
 """A progress bar with an estimated time to go, for the long loops of a run.
 
-On a terminal it redraws one line on standard error::
+On a terminal it is one live line on standard error, drawn with ``rich``::
 
-    punching   [########............]  41%  0.82/2 s  elapsed 7 s  ETA 10 s
+    punching  [#####.......]  41%  0.82/2 s  elapsed 7 s  ETA 10 s
 
-Elsewhere (a log file, CI, a Dask worker) it draws nothing: the run's log already gets a
-progress line every ``run.progress_interval`` seconds, and :meth:`Progress.eta` gives those
-lines the same estimate. The estimate is the elapsed wall time scaled by the fraction
-left, ``elapsed · (total − done) / done``: honest for loops of steady cost (the heating,
-the FEM march), an upper bound for a phase that may stop early (a bed coming to rest
-before its time limit), which the bar says by prefixing ``≤``.
+and log lines printed while it is shown go *above* it: the log's console handler
+(:func:`progress_logging_handler`) writes through the same console as the bar
+(:func:`console`), which ends the bar's line, prints the message and draws the bar again
+below it. Output to ``sys.stdout`` and ``sys.stderr`` while a bar is shown (a ``print``)
+is routed the same way. So no line overwrites another.
+
+Elsewhere (a log file, a pipe, CI, a Dask worker) it draws nothing: the run's log already
+gets a progress line every ``run.progress_interval`` seconds, and :meth:`Progress.eta`
+gives those lines the same estimate.
+
+**The estimate** is the time left at the loop's *stepping rate*: the progress made over
+the latter half of the wall time since the loop's second update, divided by that time.
+The first steps of a loop are where numba compiles (seconds to minutes with an empty
+cache; a loop's first step compiles the step, its second what only a second step runs),
+and a rate that counted them would promise hours for a minute's run; the half-window
+also follows a step cost that drifts (the punch meeting more contacts). Before there is
+such a rate the whole elapsed time is used, ``elapsed · (total − done) / (done − start)``.
+The estimate is honest for loops of steady cost (the heating, the FEM march) and an upper
+bound for a phase that may stop early (a bed coming to rest before its time limit), which
+the bar says by prefixing ``≤``.
 """
 
 from __future__ import annotations
 
-import sys
+import atexit
+import logging
+import os
 import time
+from collections import deque
 from typing import TextIO
 
-__all__ = ["Progress", "format_seconds"]
+from rich.console import Console
+from rich.errors import LiveError
+from rich.live import Live
+from rich.text import Text
 
-_WIDTH = 20  # characters of the bar
-_REDRAW = 0.2  # s between two redraws on a terminal
+__all__ = ["Progress", "console", "format_seconds", "progress_logging_handler"]
+
+_WIDTH = 12  # characters of the bar (the whole line fits in 80 columns)
+_REDRAW = 0.2  # s between two redraws requested by update()
+_SAMPLE = 0.25  # s between two samples of the rate
+_REFRESH_PER_SECOND = 2  # the live line's own redraws (the elapsed time moves in a long step)
+
+_CONSOLE: Console | None = None
+
+
+def console() -> Console:
+    """The console of standard error that the bars and the log handler share.
+
+    One per process, like the terminal it stands for: a log line and a bar can only be
+    kept apart by the one object that draws both. It follows ``sys.stderr`` at each write
+    (pytest's capture, a redirection). No markup, highlighting or emoji: messages are
+    printed as they are.
+    """
+    global _CONSOLE  # noqa: PLW0603 (one terminal: module docstring)
+    if _CONSOLE is None:
+        _CONSOLE = Console(stderr=True, markup=False, highlight=False, emoji=False)
+    return _CONSOLE
+
+
+def _interactive(target: Console) -> bool:
+    return target.is_terminal and not target.is_dumb_terminal and not os.environ.get("CI")
+
+
+class _ConsoleHandler(logging.Handler):
+    """A logging handler that prints through :func:`console` (above a shown bar)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            message = self.format(record)
+            console().print(message, markup=False, highlight=False, emoji=False, soft_wrap=True)
+        except Exception:  # noqa: BLE001 (logging's own contract: report, do not raise)
+            self.handleError(record)
+
+
+def progress_logging_handler(level: int = logging.NOTSET) -> logging.Handler:
+    """A console log handler that keeps to its own lines beside a progress bar.
+
+    Use it where a ``logging.StreamHandler(sys.stderr)`` would go (same stream, the same
+    formatter API); on a terminal a message printed while a bar is shown ends the bar's
+    line and the bar is drawn again below it. Off a terminal it writes plain lines.
+    """
+    handler = _ConsoleHandler(level)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    return handler
 
 
 def format_seconds(seconds: float) -> str:
@@ -43,9 +110,13 @@ class Progress:
     total : the value of ``done`` at the end, > 0
     unit : the unit of ``done`` and ``total``, shown after them
     may_stop_early : the loop may end before ``total`` (the ETA is then an upper bound)
-    stream : where to draw; None for standard error. Nothing is drawn unless it is a terminal.
+    stream : where to draw; None for the shared console of standard error
+        (:func:`console`). Nothing is drawn unless it is a terminal.
     start : the value of ``done`` when the bar starts (a loop resumed from a checkpoint):
-        the rate is measured from there, ``elapsed · (total − done) / (done − start)``
+        the rate is measured from there, never from 0
+
+    Use as a context manager (``with Progress("FEM", 120.0, "s") as bar: bar.update(t)``),
+    or call :meth:`close` at the end.
     """
 
     def __init__(
@@ -62,22 +133,52 @@ class Progress:
         self.total = float(total)
         self.unit = unit
         self.may_stop_early = may_stop_early
-        self.stream = stream if stream is not None else sys.stderr
-        self.interactive = bool(getattr(self.stream, "isatty", lambda: False)())
+        if stream is None:
+            self._console = console()
+        else:
+            terminal = bool(getattr(stream, "isatty", lambda: False)())
+            self._console = Console(
+                file=stream, force_terminal=terminal, markup=False, highlight=False, emoji=False
+            )
+        self.interactive = _interactive(self._console)
         self.started = time.perf_counter()
         self.start = float(start)
         self.done = self.start
+        self._updates = 0
+        self._samples: deque[tuple[float, float]] = deque()  # (wall time, done)
+        self._first_sample = 0.0
         self._drawn = 0.0
+        self._live: Live | None = None
 
     @property
     def elapsed(self) -> float:
         return time.perf_counter() - self.started
 
+    def rate(self) -> float | None:
+        """The stepping rate [unit/s] (module docstring); None before anything is done."""
+        if self.done <= self.start:
+            return None
+        now = time.perf_counter()
+        samples = self._samples
+        if samples and now - self._first_sample >= _SAMPLE:
+            horizon = now - 0.5 * (now - self._first_sample)
+            while len(samples) > 1 and samples[1][0] <= horizon:
+                samples.popleft()  # the horizon only moves forward: older samples are done
+            then, before = samples[0]
+            if self.done > before and now > then:
+                return (self.done - before) / (now - then)
+        elapsed = now - self.started
+        return (self.done - self.start) / elapsed if elapsed > 0 else None
+
     def eta(self) -> float | None:
         """Estimated wall time to go [s]; None before anything is done."""
-        if self.done <= self.start or self.total <= 0:
+        if self.total <= 0:
             return None
-        return self.elapsed * max(self.total - self.done, 0.0) / (self.done - self.start)
+        left = max(self.total - self.done, 0.0)
+        if left == 0.0 and self.done > self.start:
+            return 0.0
+        rate = self.rate()
+        return None if not rate else left / rate
 
     def eta_text(self) -> str:
         eta = self.eta()
@@ -88,29 +189,61 @@ class Progress:
     def update(self, done: float) -> None:
         """Record progress (``done`` in ``unit``) and redraw at most every 0.2 s."""
         self.done = float(done)
+        now = time.perf_counter()
+        if self.done > self.start:
+            self._updates += 1
+            samples = self._samples
+            # From the second update on (the first steps compile), one sample per _SAMPLE s.
+            if self._updates >= 2 and (not samples or now - samples[-1][0] >= _SAMPLE):
+                if not samples:
+                    self._first_sample = now
+                samples.append((now, self.done))
         if not self.interactive:
             return
-        now = time.perf_counter()
         if now - self._drawn >= _REDRAW or self.done >= self.total:
             self._drawn = now
-            self.stream.write("\r" + self.line())
-            self.stream.flush()
+            if self._live is None:
+                self._open_live()
+            if self._live is not None:
+                self._live.refresh()
+
+    def _open_live(self) -> None:
+        live = Live(
+            get_renderable=lambda: Text(self.line(), no_wrap=True, overflow="ellipsis"),
+            console=self._console,
+            auto_refresh=True,
+            refresh_per_second=_REFRESH_PER_SECOND,
+            transient=False,
+            redirect_stdout=True,
+            redirect_stderr=True,
+        )
+        try:
+            live.start()
+        except LiveError:  # another bar is shown on this console: this one stays quiet
+            self.interactive = False
+            return
+        self._live = live
+        # A loop that dies by an exception nobody catches leaves its bar shown: stop it at
+        # exit, or the user's terminal keeps the cursor rich hid.
+        atexit.register(self.close)
 
     def line(self) -> str:
-        """The bar as text (without the carriage return)."""
+        """The bar as text."""
         fraction = min(max(self.done / self.total, 0.0), 1.0) if self.total > 0 else 1.0
         filled = int(round(fraction * _WIDTH))
         return (
-            f"{self.label:<10} [{'#' * filled}{'.' * (_WIDTH - filled)}] {100 * fraction:3.0f}%  "
+            f"{self.label:<9} [{'#' * filled}{'.' * (_WIDTH - filled)}] {100 * fraction:3.0f}%  "
             f"{self.done:.4g}/{self.total:.4g}{(' ' + self.unit) if self.unit else ''}  "
             f"elapsed {format_seconds(self.elapsed)}  {self.eta_text()}"
         )
 
     def close(self) -> None:
-        """End the bar's line (on a terminal)."""
-        if self.interactive and self._drawn:
-            self.stream.write("\r" + self.line() + "\n")
-            self.stream.flush()
+        """End the bar: its last state stays on its own line (on a terminal)."""
+        if self._live is not None:
+            live, self._live = self._live, None
+            atexit.unregister(self.close)
+            live.refresh()
+            live.stop()
 
     def __enter__(self) -> Progress:
         return self

@@ -1,11 +1,17 @@
-"""The progress bar: its estimate and what it draws."""
+"""The progress bar: its estimate, what it draws, and log lines beside it on a terminal."""
 
 from __future__ import annotations
 
 import io
+import logging
+import re
 import time
 
-from dem.progress import Progress, format_seconds
+import pytest
+from rich.console import Console
+
+import dem.progress
+from dem.progress import Progress, format_seconds, progress_logging_handler
 
 
 class Terminal(io.StringIO):
@@ -13,9 +19,106 @@ class Terminal(io.StringIO):
         return True
 
 
-def test_eta_scales_the_elapsed_time_by_the_fraction_left():
+def screen(raw: str) -> list[str]:
+    """What a terminal shows after ``raw``: characters overwrite in place, ``\\r`` returns,
+    ``\\n`` goes down, ESC[2K erases the line, ESC[nA goes up; other sequences (colours,
+    cursor visibility) change nothing on the screen."""
+    lines, row, col, i = [""], 0, 0, 0
+    while i < len(raw):
+        if raw[i] == "\x1b":
+            match = re.match(r"\x1b\[\??(\d*)([A-Za-z])", raw[i:])
+            count, code = match.group(1), match.group(2)
+            if code == "K":
+                lines[row] = "" if count == "2" else lines[row][:col]
+            elif code == "A":
+                row -= int(count or 1)
+            i += len(match.group(0))
+            continue
+        if raw[i] == "\r":
+            col = 0
+        elif raw[i] == "\n":
+            row, col = row + 1, 0
+            if row == len(lines):
+                lines.append("")
+        else:
+            line = lines[row].ljust(col)
+            lines[row] = line[:col] + raw[i] + line[col + 1 :]
+            col += 1
+        i += 1
+    return [line for line in lines if line]
+
+
+@pytest.fixture
+def terminal(monkeypatch):
+    """The shared console drawing on a fake terminal of 120 columns."""
+    stream = Terminal()
+    shared = Console(file=stream, force_terminal=True, width=120, markup=False,
+                     highlight=False, emoji=False)  # fmt: skip
+    monkeypatch.setattr(dem.progress, "_CONSOLE", shared)
+    monkeypatch.delenv("CI", raising=False)
+    return stream
+
+
+def logger_to_console(name: str) -> logging.Logger:
+    logger = logging.getLogger(name)
+    logger.handlers.clear()
+    logger.addHandler(progress_logging_handler())
+    logger.setLevel(logging.INFO)
+    logger.propagate = False
+    return logger
+
+
+def test_log_lines_on_a_terminal_keep_their_own_lines_above_the_bar(terminal):
+    # The issue's recording: "…ETA ≤1 h 21 minpunching: t = 0.238 s, …" — a log line
+    # written over the bar. Here every message is a whole line of the screen, in order, and
+    # the bar's last state is the line after them.
+    log = logger_to_console("test.progress.terminal")
+    with Progress("punching", 2.0, "s", may_stop_early=True) as bar:
+        for k in range(1, 6):
+            bar.update(0.4 * k)
+            log.info("punching: t = %.3f s, step %d", 0.4 * k, 400 * k)
+            time.sleep(0.21)  # past the redraw interval: the bar is drawn between messages
+    log.info("punching: at rest")
+    shown = screen(terminal.getvalue())
+    messages = [f"punching: t = {0.4 * k:.3f} s, step {400 * k}" for k in range(1, 6)]
+    assert shown[:5] == messages
+    assert shown[5].startswith("punching  [############] 100%  2/2 s")
+    assert shown[6:] == ["punching: at rest"]
+
+
+def test_nothing_but_plain_lines_off_a_terminal(monkeypatch):
+    pipe = io.StringIO()  # not a TTY: a log file, a pipe, CI
+    monkeypatch.setattr(dem.progress, "_CONSOLE", Console(file=pipe, markup=False,
+                        highlight=False, emoji=False))  # fmt: skip
+    log = logger_to_console("test.progress.pipe")
+    with Progress("heating", 4, "s") as bar:
+        for k in range(1, 5):
+            bar.update(k)
+        log.info("heating: t = 4 s [K] %s", "x" * 150)  # no wrapping, no markup
+    assert pipe.getvalue() == "heating: t = 4 s [K] " + "x" * 150 + "\n"
+
+
+def test_the_eta_counts_the_stepping_rate_not_the_compilation():
+    # The first two steps compile (0.5 s and 0.3 s here; a minute with an empty numba
+    # cache), then 20 ms steps. The estimate for the 20 steps left is their stepping time,
+    # ~0.4 s, not elapsed × 20/30 ≥ 1.1 s (the issue's "≤12 h 35 min for a 30 s run").
+    progress = Progress("loop", 50, "steps", stream=io.StringIO())
+    time.sleep(0.5)
+    progress.update(1)
+    time.sleep(0.3)
+    progress.update(2)
+    for k in range(3, 31):
+        time.sleep(0.02)
+        progress.update(k)
+    eta = progress.eta()
+    # sleep() waits at least its time: ≥ 20·20 ms; under the 0.8 s of compilation on any
+    # machine that does not stall for 0.4 s within 28 sleeps of 20 ms.
+    assert 0.4 <= eta < 0.8
+
+
+def test_eta_before_a_second_update_scales_the_elapsed_time():
     progress = Progress("loop", 10.0, "s", stream=io.StringIO())
-    assert progress.eta() is None
+    assert progress.eta() is None and progress.eta_text() == "ETA --"
     time.sleep(0.05)
     progress.update(2.5)
     elapsed = progress.elapsed
@@ -33,14 +136,15 @@ def test_draws_on_a_terminal_only_and_marks_an_upper_bound():
     progress.close()
     assert quiet.getvalue() == ""
 
-    terminal = Terminal()
-    progress = Progress("deposit", 4, "s", may_stop_early=True, stream=terminal)
+    stream = Terminal()
+    progress = Progress("deposit", 4, "s", may_stop_early=True, stream=stream)
     progress.update(1)
     progress.update(4)
     progress.close()
-    text = terminal.getvalue()
-    assert text.startswith("\rdeposit") and text.endswith("\n")
-    assert "100%" in text and "4/4 s" in text and "ETA ≤" in text
+    shown = screen(stream.getvalue())
+    assert len(shown) == 1 and shown[0].startswith("deposit")
+    assert "100%" in shown[0] and "4/4 s" in shown[0] and "ETA ≤" in shown[0]
+    assert stream.getvalue().endswith("\n\x1b[?25h")  # the line ended, the cursor back
 
 
 def test_format_seconds():

@@ -7,13 +7,14 @@ import by path), so these tests exercise the machinery, not the physics.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import textwrap
 
 import pytest
 
-from coupling.sweep import load_study, main, read_table, run_sweep
+from coupling.sweep import load_study, main, read_table, run_sweep, table_units
 from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError
 
 POINTS = '''
@@ -32,6 +33,17 @@ def square(settings, case, out):
         raise KeyboardInterrupt
     time.sleep(settings.get("sleep", 0.0))
     return {"value": settings["x"] ** 2 * settings["scale"], "pair": [settings["x"], settings["y"]]}
+
+
+def numpy_point(settings, case, out):
+    """What a study function computing with numpy returns: numpy scalars, a units table."""
+    import numpy as np
+    x = np.float64(settings["x"])
+    return {
+        "error": x / 3.0, "count": np.int64(7), "converged": np.bool_(True),
+        "nan": np.float64("nan"), "profile": np.linspace(0.0, 1.0, 3),
+        "units": {"error": "1 (relative)", "time": "s", "count": "count"},
+    }
 '''
 
 
@@ -67,7 +79,7 @@ def calls(folder) -> list[tuple[int, int, float]]:
 
 
 def without_timing(rows: list[dict]) -> list[dict]:
-    return [{k: v for k, v in row.items() if k != "elapsed_s"} for row in rows]
+    return [{k: v for k, v in row.items() if k != "elapsed"} for row in rows]
 
 
 def test_the_study_file_makes_the_cartesian_product_with_stable_ids(tmp_path):
@@ -177,7 +189,7 @@ def test_a_failing_point_is_recorded_and_the_others_complete(tmp_path, capsys):
     rows = read_table(out / "results.csv")
     failed = [row for row in rows if row["status"] == "failed"]
     assert [row["x"] for row in failed] == ["2", "2", "2"]
-    assert all(row["error"] == "ValueError: x = 2 is the failing value" for row in failed)
+    assert all(row["failure"] == "ValueError: x = 2 is the failing value" for row in failed)
     assert sum(row["status"] == "done" for row in rows) == 9
     record = json.loads((out / "points" / f"{failed[0]['id']}.json").read_text())
     assert record["status"] == "failed" and "raise ValueError" in record["traceback"]
@@ -240,4 +252,63 @@ def test_zipped_keys_vary_together_as_one_factor(tmp_path):
     ]
     run_sweep(study, tmp_path / "out", workers=1, echo=lambda line: None)
     header = (tmp_path / "out" / "results.csv").read_text().splitlines()[0]
-    assert header == "id,status,y,x,z,value,elapsed_s,error"
+    assert header == "id,status,y,x,z,value,elapsed [s],failure"
+
+
+def test_every_cell_of_results_csv_is_a_plain_number_or_text_under_a_unique_name(tmp_path):
+    # The issue's biot_chain table: `np.float64(...)` strings in the cells (repr of numpy
+    # scalars) and the column `error` twice (the metric and the failure message).
+    (tmp_path / "points.py").write_text(POINTS)
+    path = tmp_path / "study.toml"
+    path.write_text(
+        '[study]\nname = "numbers"\nkind = "function"\nfunction = "points.py:numpy_point"\n'
+        'metrics = ["error", "count", "converged", "nan", "profile", "missing"]\n'
+        "[parameters]\nx = [1, 2]\n"
+    )
+    run_sweep(path, tmp_path / "out", workers=1, echo=lambda line: None)
+    with open(tmp_path / "out" / "results.csv", newline="") as handle:
+        rows = list(csv.reader(handle))
+    header, body = rows[0], rows[1:]
+    assert len(set(header)) == len(header)  # no repeated column name
+    assert header == ["id", "status", "x", "error [1]", "count [count]", "converged", "nan",
+                      "profile", "missing", "elapsed [s]", "failure"]  # fmt: skip
+    columns = dict(zip(header, zip(*body, strict=True), strict=True))
+    for name in ["x", "error [1]", "count [count]", "nan", "elapsed [s]"]:
+        for cell in columns[name]:
+            float(cell)  # only numbers (nan is a number to every CSV reader)
+    assert all("np." not in cell for row in body for cell in row)
+    assert [float(c) for c in columns["error [1]"]] == [1 / 3, 2 / 3]  # shortest round trip
+    assert columns["count [count]"] == ("7", "7") and columns["converged"] == ("true", "true")
+    assert json.loads(columns["profile"][0]) == [0.0, 0.5, 1.0]
+    assert columns["missing"] == ("", "") and columns["failure"] == ("", "")
+    # read_table keys the rows by the names without units; table_units gives them.
+    assert read_table(tmp_path / "out" / "results.csv")[0]["error"] == repr(1 / 3)
+    assert table_units(tmp_path / "out" / "results.csv") == {
+        "error": "1", "count": "count", "elapsed": "s"
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("metric", ["status", "failure", "x"])
+def test_a_metric_named_like_another_column_is_refused(tmp_path, metric):
+    (tmp_path / "points.py").write_text(POINTS)
+    path = tmp_path / "study.toml"
+    path.write_text(
+        '[study]\nname = "clash"\nkind = "function"\nfunction = "points.py:square"\n'
+        f'metrics = ["value", "{metric}"]\n[parameters]\nx = [1, 2]\n'
+    )
+    with pytest.raises(InputError) as caught:
+        load_study(path)
+    assert caught.value.field == "study.metrics" and caught.value.value == metric
+
+
+def test_run_results_carry_their_units():
+    from coupling.sweep import RUN_UNITS, metric_unit
+
+    results = {"units": RUN_UNITS}
+    assert metric_unit(results, "heat.punch_heat_flow") == "W"
+    assert metric_unit(results, "heat.T_axis_1d") == "K"
+    assert metric_unit(results, "heat.stored") == "J"
+    assert metric_unit(results, "theta.axis_1d") == "1"
+    assert metric_unit(results, "phases.punching.wall_time") == "s"
+    assert metric_unit(results, "phases.punching.steps") == "count"
+    assert metric_unit(results, "nowhere") is None
