@@ -114,14 +114,20 @@ def workbench(problem: Problem, variant: str, tol: float, cap: int, repeats: int
     target = permuted(problem, order)
     times = []
     with local_setup(rho_factor, iterated):
+        # Validation and local set-up once, outside the timer, as Siconos's conversion to
+        # its block storage is outside its (dem.nsgs.prepare; its time is reported apart).
+        started = time.perf_counter()
+        prepared = nsgs.prepare(target)
+        setup = time.perf_counter() - started
         for _ in range(repeats):
             started = time.perf_counter()
-            solution = nsgs.solve(target, tol=tol, max_iter=cap, **options)
+            solution = nsgs.solve(prepared, tol=tol, max_iter=cap, **options)
             times.append(time.perf_counter() - started)
             if times[-1] > LONG:
                 break  # a long solve is timed once: the noise is a small part of it
     return {"sweeps": solution.iterations, "error": solution.error,
-            "solved": solution.converged, "time": statistics.median(times)}  # fmt: skip
+            "solved": solution.converged, "time": statistics.median(times),
+            "setup": setup}  # fmt: skip
 
 
 def siconos(paths: list[Path], tol: float, cap: int, repeats: int) -> dict | str:
@@ -278,18 +284,36 @@ def main(argv: list[str] | None = None) -> int:
                 "median sweeps (solved)": float(np.median([r["sweeps"] for r in mine if r["solved"]]))
                 if any(r["solved"] for r in mine) else float("nan"),
             })  # fmt: skip
+    ratios = []
+    if "Siconos NSGS" in solvers:
+        # The measure: workbench (default) time over Siconos's, on the problems both
+        # solve; and on each of the five largest problems (by contacts).
+        largest = sorted({(r["nc"], r["problem"]) for r in rows}, reverse=True)[:5]
+        for tol in TOLERANCES:
+            by = {(r["problem"], r["solver"]): r for r in rows if r["tol"] == tol}
+            both = {r["problem"] for r in rows}
+            shared = [n for n in sorted(both)
+                      if by[(n, "default")]["solved"] and by[(n, "Siconos NSGS")]["solved"]]  # fmt: skip
+            values = [by[(n, "default")]["time"] / by[(n, "Siconos NSGS")]["time"] for n in shared]
+            big = "; ".join(
+                f"{name} {by[(name, 'default')]['time'] / by[(name, 'Siconos NSGS')]['time']:.2f}"
+                for _, name in largest
+            )
+            ratios.append(f"- tolerance {tol:g}: median workbench/Siconos time {np.median(values):.2f} "
+                          f"over the {len(shared)} problems both solve; five largest: {big}")  # fmt: skip
     detail = []
     for r in rows:
         detail.append({"problem": r["problem"], "tol": r["tol"], "solver": r["solver"],
                        "sweeps": r["sweeps"], "error": r["error"], "solved": r["solved"],
-                       "time [ms]": r["time"] * 1e3})  # fmt: skip
+                       "time [ms]": r["time"] * 1e3,
+                       "setup [ms]": r.get("setup", float("nan")) * 1e3})  # fmt: skip
     text = [
         "", f"## FCLIB performance profile (`benchmarks/bench_fclib_profile.py --size {args.size}`), {date}",
         "", f"Machine: {where}. {len(paths)} problems, tolerances {TOLERANCES}, at most {cap} "
         f"sweeps (iterations), from r = 0; times are medians over {repeats} repeat(s) (a "
         f"solve longer than {LONG:g} s timed once). "
         f"{siconos_note} ρ(τ): fraction of the problems solved within τ × the best time.",
-        "", markdown_table(summary), "", "Plot: `fclib_profile.png`; every run in "
+        "", markdown_table(summary), "", *ratios, "", "Plot: `fclib_profile.png`; every run in "
         "`fclib_profile.csv` / below.", "", "<details><summary>every run</summary>", "",
         markdown_table(detail), "", "</details>", "",
     ]  # fmt: skip

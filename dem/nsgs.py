@@ -55,7 +55,16 @@ from dem._kernels import nsgs as kernels
 from dem.errors import InputError
 from dem.fclib import Problem, load
 
-__all__ = ["Solution", "format_report", "relative_error", "report", "solve", "warm_up"]
+__all__ = [
+    "PreparedProblem",
+    "Solution",
+    "format_report",
+    "prepare",
+    "relative_error",
+    "report",
+    "solve",
+    "warm_up",
+]
 
 # Local solves stop at this fraction of the current global error (never looser than 1e-3,
 # never tighter than a tenth of tol): tighter would only cost, since the next sweep restarts
@@ -94,8 +103,53 @@ class Solution(NamedTuple):
     converged: bool
 
 
+class PreparedProblem(NamedTuple):
+    """A :class:`~dem.fclib.Problem` validated once and set up for :func:`solve`.
+
+    Holds W as CSR arrays, q, μ, each contact's diagonal block, its inverse, local
+    solver and step ρ (module docstring), ‖q‖ and the work buffers of a solve: solving
+    the same problem again (other tolerances, starts or options) then costs the sweeps
+    only, as Siconos's driver does on a matrix already in its storage.
+    """
+
+    name: str
+    dim: int
+    indptr: np.ndarray
+    indices: np.ndarray
+    data: np.ndarray
+    q: np.ndarray
+    mu: np.ndarray
+    blocks: np.ndarray
+    inverse_blocks: np.ndarray
+    local_kind: np.ndarray
+    rho: np.ndarray
+    norm_q: float
+    u: np.ndarray
+    work: np.ndarray
+
+
+def prepare(problem: Problem) -> PreparedProblem:
+    """Validate ``problem`` and set up its local solvers once (see :func:`solve`).
+
+    Raises
+    ------
+    InputError
+        As :func:`solve`.
+    """
+    dim, W, q, mu = _checked_problem(problem)
+    indptr = W.indptr.astype(np.int64)
+    indices = W.indices.astype(np.int64)
+    data = np.ascontiguousarray(W.data, dtype=np.float64)
+    blocks, inverse_blocks, local_kind, rho = _local_setup(indptr, indices, data, dim, mu)
+    return PreparedProblem(
+        str(getattr(problem, "name", "")), dim, indptr, indices, data, q, mu, blocks,
+        inverse_blocks, local_kind, rho, float(np.linalg.norm(q)), np.empty(q.shape[0]),
+        np.empty(dim),
+    )  # fmt: skip
+
+
 def solve(
-    problem: Problem,
+    problem: Problem | PreparedProblem,
     tol: float = 1e-4,
     max_iter: int = 10000,
     r0: np.ndarray | None = None,
@@ -108,9 +162,11 @@ def solve(
 
     Parameters
     ----------
-    problem : Problem
+    problem : Problem or PreparedProblem
         d, W (d·nc × d·nc, sparse or dense), q (d·nc,), μ (nc,). Every diagonal block
-        W_αα must have a positive definite symmetric part.
+        W_αα must have a positive definite symmetric part. A :func:`prepare`-d problem
+        is not validated nor set up again (its buffers are reused: the returned ``u``
+        is then a copy).
     tol : float
         Stop when the relative error (module docstring, as Siconos 4.4) is ≤ ``tol``.
     max_iter : int
@@ -141,7 +197,9 @@ def solve(
         On inconsistent sizes, non-finite values, μ < 0, a diagonal block that is not
         positive definite, or out-of-range options.
     """
-    dim, W, q, mu = _checked_problem(problem)
+    prepared = problem if isinstance(problem, PreparedProblem) else prepare(problem)
+    dim, q, mu = prepared.dim, prepared.q, prepared.mu
+    indptr, indices, data = prepared.indptr, prepared.indices, prepared.data
     m = q.shape[0]
     tol = _positive_finite("tol", tol)
     max_iter = _integer("max_iter", max_iter, 0)
@@ -156,14 +214,9 @@ def solve(
         if r.shape != (m,) or not np.all(np.isfinite(r)):
             raise InputError("r0", np.shape(r0), f"must be {m} finite values")
 
-    indptr = W.indptr.astype(np.int64)
-    indices = W.indices.astype(np.int64)
-    data = np.ascontiguousarray(W.data, dtype=np.float64)
-    blocks, inverse_blocks, local_kind, rho = _local_setup(indptr, indices, data, dim, mu)
-
-    u = np.empty(m)
-    work = np.empty(dim)
-    norm_q = float(np.linalg.norm(q))
+    blocks, inverse_blocks = prepared.blocks, prepared.inverse_blocks
+    local_kind, rho, norm_q = prepared.local_kind, prepared.rho, prepared.norm_q
+    u, work = prepared.u, prepared.work
     residual, norm_r, norm_u = kernels.natural_map_error(
         indptr, indices, data, q, mu, dim, r, u, work
     )
@@ -195,6 +248,8 @@ def solve(
             error,
         )
         sweeps += taken
+    if prepared is problem:
+        u = u.copy()  # the buffer stays with the prepared problem
     return Solution(r=r, u=u, iterations=sweeps, error=float(error), converged=bool(error <= tol))
 
 
@@ -242,8 +297,9 @@ def report(
     -------
     list of dict
         One per file, keys ``name`` (file stem), ``dim``, ``contacts``, ``iterations``
-        (sweeps), ``time`` (wall time of :func:`solve` [s]), ``error`` (relative), and
-        ``converged``.
+        (sweeps), ``setup`` (wall time of :func:`prepare`: validation and local set-up
+        [s]), ``time`` (wall time of :func:`solve` on the prepared problem [s]),
+        ``error`` (relative), and ``converged``.
 
     Raises
     ------
@@ -255,7 +311,10 @@ def report(
     for path in paths:
         problem = load(path)
         start = time.perf_counter()
-        solution = solve(problem, tol=tol, max_iter=max_iter, omega=omega)
+        prepared = prepare(problem)
+        setup = time.perf_counter() - start
+        start = time.perf_counter()
+        solution = solve(prepared, tol=tol, max_iter=max_iter, omega=omega)
         elapsed = time.perf_counter() - start
         rows.append(
             {
@@ -263,6 +322,7 @@ def report(
                 "dim": problem.dim,
                 "contacts": problem.n_contacts,
                 "iterations": solution.iterations,
+                "setup": setup,
                 "time": elapsed,
                 "error": solution.error,
                 "converged": solution.converged,
@@ -276,13 +336,14 @@ def format_report(rows: Sequence[dict]) -> str:
     width = max([len("file")] + [len(str(row["name"])) for row in rows])
     header = (
         f"{'file':<{width}}  {'d':>1}  {'contacts':>8}  {'iterations':>10}  "
-        f"{'time [s]':>9}  {'error':>8}  converged"
+        f"{'setup [s]':>9}  {'time [s]':>9}  {'error':>8}  converged"
     )
     lines = [header, "-" * len(header)]
     for row in rows:
         lines.append(
             f"{row['name']:<{width}}  {row['dim']:>1d}  {row['contacts']:>8d}  "
-            f"{row['iterations']:>10d}  {row['time']:>9.3f}  {row['error']:>8.1e}  "
+            f"{row['iterations']:>10d}  {row.get('setup', 0.0):>9.4f}  {row['time']:>9.4f}  "
+            f"{row['error']:>8.1e}  "
             f"{'yes' if row['converged'] else 'NO':>9}"
         )
     return "\n".join(lines)

@@ -24,7 +24,7 @@ import scipy.sparse as sp
 
 from dem.errors import InputError
 from dem.fclib import Problem, load
-from dem.nsgs import Solution, format_report, relative_error, report, solve
+from dem.nsgs import Solution, format_report, prepare, relative_error, report, solve
 
 DATA = Path(__file__).parent / "data" / "fclib"
 
@@ -454,8 +454,10 @@ def test_report_and_its_table():
     rows = report([path_of(name) for name in names], tol=TOL, max_iter=200)
     assert [row["name"] for row in rows] == names
     for row in rows:
-        assert set(row) == {"name", "dim", "contacts", "iterations", "time", "error", "converged"}
-        assert row["time"] >= 0.0
+        assert set(row) == {
+            "name", "dim", "contacts", "iterations", "setup", "time", "error", "converged",
+        }  # fmt: skip
+        assert row["time"] >= 0.0 and row["setup"] >= 0.0
     assert rows[0]["converged"] and not rows[1]["converged"] and rows[1]["iterations"] == 200
     table = format_report(rows).splitlines()
     assert len(table) == 2 + len(rows)
@@ -464,6 +466,8 @@ def test_report_and_its_table():
         "d",
         "contacts",
         "iterations",
+        "setup",
+        "[s]",
         "time",
         "[s]",
         "error",
@@ -474,3 +478,16 @@ def test_report_and_its_table():
     assert len({len(line) for line in table}) == 1  # fixed width
     with pytest.raises(InputError, match="no such file"):
         report([DATA / "absent.hdf5"])
+
+
+def test_a_prepared_problem_solves_as_the_problem_and_keeps_its_buffers():
+    problem = load(path_of("Capsules-i101-404"))
+    prepared = prepare(problem)
+    direct = solve(problem, tol=1e-6, max_iter=500)
+    first = solve(prepared, tol=1e-6, max_iter=500)
+    again = solve(prepared, tol=1e-6, max_iter=500)
+    # The same arithmetic on the same arrays: bitwise the same solution, every time.
+    for other in (first, again):
+        assert np.array_equal(other.r, direct.r) and np.array_equal(other.u, direct.u)
+        assert other.iterations == direct.iterations and other.error == direct.error
+    assert first.u is not again.u  # the returned u is a copy, not the prepared buffer
