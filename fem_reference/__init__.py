@@ -9,7 +9,7 @@
   (P1/P2, coefficient fields, boundary conditions per part, heat flows);
 - :mod:`fem_reference.transient` — the θ-scheme and the energy ledger;
 - :mod:`fem_reference.resolved` — particle-resolved axisymmetric spheres and chains;
-- :mod:`fem_reference.output` — VTU, XDMF time series, probes;
+- :mod:`fem_reference.output` — VTU, PVD and XDMF time series, probes;
 - :mod:`fem_reference.manufactured` — the manufactured solutions the tests verify with.
 
 See docs/fem.md.
@@ -26,7 +26,14 @@ from fem_reference.boundary import (
 from fem_reference.geometry import PunchMesh, free_surface, punch_geometry
 from fem_reference.heat import HeatProblem, SteadyState
 from fem_reference.meshing import gmsh_session, load_mesh, write_mesh
-from fem_reference.output import Probes, XdmfSeries, write_vtu
+from fem_reference.output import (
+    Probes,
+    PvdSeries,
+    XdmfSeries,
+    read_pvd,
+    write_time_series,
+    write_vtu,
+)
 from fem_reference.resolved import (
     ChainHistory,
     ChainMesh,
@@ -50,6 +57,7 @@ __all__ = [
     "ImposedTemperatureField",
     "Probes",
     "PunchMesh",
+    "PvdSeries",
     "ResolvedChain",
     "Robin",
     "SolverOptions",
@@ -63,8 +71,10 @@ __all__ = [
     "load_mesh",
     "punch_geometry",
     "read_bed_state",
+    "read_pvd",
     "relaxation_conductance",
     "sphere_chain_mesh",
     "write_mesh",
+    "write_time_series",
     "write_vtu",
 ]

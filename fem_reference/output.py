@@ -1,4 +1,4 @@
-"""Output of the heat model: VTU files, XDMF time series, and sampling at points.
+"""Output of the heat model: VTU files, PVD and XDMF time series, and sampling at points.
 
 Fields are nodal vectors of a :class:`~fem_reference.heat.HeatProblem` (P1 or P2). Files
 carry them on linear cells, which every reader shows: P1 fields on the mesh itself, P2
@@ -27,7 +27,17 @@ from meshio.xdmf import TimeSeriesWriter
 from dem.errors import InputError
 from fem_reference.boundary import call_field
 
-__all__ = ["Probes", "XdmfSeries", "conductivity_at", "linear_cells", "locate", "write_vtu"]
+__all__ = [
+    "Probes",
+    "PvdSeries",
+    "XdmfSeries",
+    "conductivity_at",
+    "linear_cells",
+    "locate",
+    "read_pvd",
+    "write_time_series",
+    "write_vtu",
+]
 
 _CELL_TYPES = {2: "triangle", 3: "tetra", 1: "line"}
 
@@ -108,6 +118,95 @@ class XdmfSeries:
     @property
     def h5_path(self) -> Path:
         return self.path.with_suffix(".h5")
+
+
+class PvdSeries:
+    """A ParaView time series of fields on a fixed mesh: one VTU a time and a PVD listing
+    them with their times, the format of the DEM's ``vtk/particles.pvd`` — open both in
+    ParaView and they play on one time axis when their times are the same clock.
+
+    Each :meth:`write` writes ``<stem>/<stem>_NNNN.vtu`` beside the PVD and rewrites the
+    PVD (through a temporary file and a rename): a run stopped midway leaves a series
+    that opens, with the outputs written so far. Times are written with ``repr`` (they
+    read back as the same float). Use as a context manager or call :meth:`write` only::
+
+        with PvdSeries("out/fem.pvd", problem) as series:
+            series.write(t, {"T": T, "theta": (T - T0) / span})
+    """
+
+    def __init__(self, path: str | Path, problem) -> None:
+        self.path = Path(path)
+        if self.path.suffix != ".pvd":
+            raise InputError("path", str(path), "a ParaView collection ends in .pvd")
+        self.problem = problem
+        self.folder = self.path.with_suffix("")
+        self.entries: list[tuple[float, str]] = []
+
+    def write(self, time: float, fields: dict[str, np.ndarray]) -> Path:
+        """Write the fields (name -> nodal vector (n_dofs,)) at ``time`` [s]; returns the
+        VTU's path. Times must increase."""
+        time = float(time)
+        if self.entries and not time > self.entries[-1][0]:
+            raise InputError("time", time, f"must follow the last output, {self.entries[-1][0]} s")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        name = f"{self.folder.name}_{len(self.entries):04d}.vtu"
+        target = self.folder / name
+        meshio.write(target, linear_cells(self.problem, fields), file_format="vtu")
+        self.entries.append((time, f"{self.folder.name}/{name}"))
+        _write_pvd(self.path, self.entries)
+        return target
+
+    def __enter__(self) -> PvdSeries:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+def write_time_series(path: str | Path, problem, times, fields: dict[str, np.ndarray]) -> Path:
+    """Write a whole time series at once (:class:`PvdSeries`): ``times`` (n,) [s] and
+    ``fields`` name -> (n, n_dofs) nodal values; returns the PVD's path."""
+    times = np.asarray(times, dtype=np.float64).reshape(-1)
+    for name, values in fields.items():
+        if np.shape(values)[:1] != times.shape:
+            raise InputError(
+                f"fields.{name}",
+                np.shape(values),
+                f"expected ({times.size}, n_dofs): one row a time",
+            )
+    series = PvdSeries(path, problem)
+    for k, time in enumerate(times):
+        series.write(time, {name: np.asarray(values)[k] for name, values in fields.items()})
+    return series.path
+
+
+def read_pvd(path: str | Path) -> list[tuple[float, Path]]:
+    """The (time [s], file) entries of a PVD collection, files as absolute paths."""
+    from xml.etree import ElementTree  # noqa: PLC0415
+
+    path = Path(path)
+    root = ElementTree.parse(path).getroot()
+    return [
+        (float(entry.get("timestep")), (path.parent / entry.get("file")).resolve())
+        for entry in root.iter("DataSet")
+    ]
+
+
+def _write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
+    from xml.etree import ElementTree  # noqa: PLC0415
+
+    root = ElementTree.Element(
+        "VTKFile", type="Collection", version="0.1", byte_order="LittleEndian"
+    )
+    collection = ElementTree.SubElement(root, "Collection")
+    for time, name in entries:
+        ElementTree.SubElement(
+            collection, "DataSet", timestep=repr(time), group="", part="0", file=name
+        )
+    ElementTree.indent(root)
+    temporary = path.with_name(f".{path.name}.tmp")
+    ElementTree.ElementTree(root).write(temporary, encoding="utf-8", xml_declaration=True)
+    temporary.replace(path)
 
 
 class Probes:

@@ -267,3 +267,34 @@ def test_the_p1_boundary_layer_error_docs_fem_md_quotes():
     # The quoted numbers to their last digit (the doc rounds them).
     assert [round(100 * e, 2) for e in errors] == [4.08, 1.04, 0.26]
     assert abs(flow_error(1, 2)) < 1e-3
+
+
+# ---------------------------------------------------------------- time series
+@pytest.mark.parametrize("order", [1, 2])
+def test_a_pvd_time_series_reads_back_with_its_times_and_fields(tmp_path, order):
+    import meshio
+
+    from fem_reference import PvdSeries, read_pvd, write_time_series
+
+    problem = HeatProblem(plate(2), 1.0, order=order)
+    x = problem.basis.doflocs
+    times = [0.0, 5.0, 10.000000000000002]  # the DEM's clock, to the last bit
+    fields = {
+        "T": np.array([300.0 + t * x[0] for t in times]),
+        "theta": np.array([t * x[1] for t in times]),
+    }
+    path = write_time_series(tmp_path / "fem.pvd", problem, times, fields)
+    entries = read_pvd(path)
+    assert [time for time, _ in entries] == times  # repr round trip: the same floats
+    for k, (time, file) in enumerate(entries):
+        mesh = meshio.read(file)
+        # Linear cells: P1 nodes themselves, P2 on the mesh refined once (exact at the new
+        # vertices, so a linear field is exact there).
+        points = mesh.points[:, :2].T
+        np.testing.assert_allclose(mesh.point_data["T"], 300.0 + time * points[0], atol=1e-9)
+        np.testing.assert_allclose(mesh.point_data["theta"], time * points[1], atol=1e-12)
+    with pytest.raises(InputError, match="must follow"):
+        series = PvdSeries(tmp_path / "again.pvd", problem)
+        series.write(1.0, {"T": fields["T"][0]})
+        series.write(1.0, {"T": fields["T"][0]})
+    assert len(read_pvd(tmp_path / "again.pvd")) == 1  # the first output stays readable
