@@ -13,7 +13,13 @@ F_n / max F_n`` across, with ``w_max`` a fraction of the smallest radius.
 
 Temperatures are shown as the rise θ = (T − T_0)/(T_punch − T_0) (DESIGN.md, The
 comparison layer) or in °C; the colour map :data:`TEMPERATURE_MAP` runs from T_0 (its
-cold end) to the punch (its hot end) in every temperature figure.
+cold end) to the punch (its hot end) in every temperature figure. It has no light band:
+every θ, the cold end included, stays visible on the white page, and black contacts read
+on all of it.
+
+The heat of the flagship sits in two or three diameters under the punch, a sliver of the
+whole bed: :func:`zoom_window` frames the heated zone and :func:`zoom_figure` draws the
+force chains, the FEM θ and the error on that one window.
 """
 
 from __future__ import annotations
@@ -36,11 +42,20 @@ __all__ = [
     "metrics_history_figure",
     "probe_history_figure",
     "render_force_chains",
+    "ZOOM_MARGIN",
+    "ZOOM_THETA",
+    "temperature_colormap",
+    "zoom_figure",
+    "zoom_window",
 ]
 
-#: Colour map of temperatures (cold end T_0, hot end the punch); black contacts read on
-#: both ends and on its light middle.
-TEMPERATURE_MAP = "coolwarm"
+#: Name of the colour map of temperatures (cold end T_0, hot end the punch), registered
+#: with matplotlib by :func:`temperature_colormap`: ``turbo`` from 0.1 to 0.95, which drops
+#: its near-black ends, so that the cold end (blue) stays visible on white and black
+#: contacts read on every colour; it has no light band (``coolwarm``'s grey-white middle
+#: vanished on the page).
+TEMPERATURE_MAP = "demfem_theta"
+_TEMPERATURE_RANGE = (0.1, 0.95)
 #: Diverging colour map of the error map, distinct from the temperature map.
 ERROR_MAP = "PuOr_r"
 #: Smallest θ the force-chain figure resolves (its colour scale is logarithmic): 10⁻⁴ of
@@ -58,7 +73,20 @@ def _pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    temperature_colormap()
     return plt
+
+
+def temperature_colormap():
+    """The colour map :data:`TEMPERATURE_MAP`, registered with matplotlib on first use."""
+    import matplotlib
+    from matplotlib.colors import ListedColormap
+
+    if TEMPERATURE_MAP not in matplotlib.colormaps:
+        base = matplotlib.colormaps["turbo"]
+        colours = base(np.linspace(*_TEMPERATURE_RANGE, 256))
+        matplotlib.colormaps.register(ListedColormap(colours, name=TEMPERATURE_MAP))
+    return matplotlib.colormaps[TEMPERATURE_MAP]
 
 
 # --------------------------------------------------------------------------------------
@@ -149,6 +177,7 @@ def render_force_chains(
     hot: float,
     *,
     width: int = 1200,
+    window: tuple[float, float, float, float] | None = None,
 ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
     """Render the paper's Fig. 1 off-screen: particles by temperature, contacts by force.
 
@@ -159,6 +188,8 @@ def render_force_chains(
     cold, hot : T_0 and T_punch [K]: θ = (T − cold)/(hot − cold), drawn on a log scale
         from :data:`THETA_FLOOR` (cold end) to 1 (hot end, the punch's colour)
     width : image width [px]; the height follows the drawn region's aspect
+    window : (x_min, x_max, y_min, y_max) [m] in the figure's plane to frame (a zoom,
+        :func:`zoom_window`); default the box, up to just above the punch
 
     Returns
     -------
@@ -166,7 +197,6 @@ def render_force_chains(
     extent : (x_min, x_max, y_min, y_max) [m] of the region the image covers
     """
     _check_renderer()
-    import matplotlib
     import pyvista as pv
 
     pv.OFF_SCREEN = True
@@ -205,7 +235,7 @@ def render_force_chains(
         start, end, force = start[inside][:, axes], end[inside][:, axes], force[inside]
     plotter = pv.Plotter(off_screen=True, window_size=(width, width))
     plotter.set_background("white")
-    cmap = matplotlib.colormaps[TEMPERATURE_MAP]
+    cmap = temperature_colormap()
     plotter.add_mesh(bodies, scalars="log_theta", cmap=cmap, clim=(np.log10(THETA_FLOOR), 0.0),
                      lighting=False, show_scalar_bar=False)  # fmt: skip
     if len(force):
@@ -227,19 +257,22 @@ def render_force_chains(
     frame = np.array([[0, 0, 0], [box[0], 0, 0], [box[0], top, 0], [0, top, 0]], float)
     walls = pv.PolyData(frame, lines=np.array([5, 0, 1, 2, 3, 0]))
     plotter.add_mesh(walls, color="dimgray", line_width=4, lighting=False)
-    height = int(round(width * top / box[0]))
+    extent = (0.0, float(box[0]), 0.0, top) if window is None else tuple(map(float, window))
+    across, high = extent[1] - extent[0], extent[3] - extent[2]
+    height = int(round(width * high / across))
     plotter.window_size = (width, height)
     plotter.enable_parallel_projection()
-    plotter.camera.focal_point = (box[0] / 2, top / 2, 0.0)  # the camera at +z of the plane
-    plotter.camera.position = (box[0] / 2, top / 2, 10.0 * float(box.max()))
+    middle = ((extent[0] + extent[1]) / 2, (extent[2] + extent[3]) / 2)
+    plotter.camera.focal_point = (*middle, 0.0)  # the camera at +z of the plane
+    plotter.camera.position = (*middle, 10.0 * float(box.max()))
     plotter.camera.up = (0.0, 1.0, 0.0)
-    plotter.camera.parallel_scale = top / 2
+    plotter.camera.parallel_scale = high / 2
     plotter.camera.clipping_range = (1e-3 * float(box.max()), 100.0 * float(box.max()))
     image = plotter.screenshot(return_img=True)
     plotter.close()
     if image is None or np.asarray(image).std() == 0.0:
         raise RunError("the off-screen renderer returned a blank image")
-    return np.asarray(image)[..., :3], (0.0, float(box[0]), 0.0, top)
+    return np.asarray(image)[..., :3], extent
 
 
 def force_chain_figure(scene, dt: float, cold: float, hot: float, path: Path) -> Path:
@@ -290,6 +323,62 @@ def _fem_section(vtu: Path, scene) -> tuple[np.ndarray, np.ndarray, dict[str, np
     return np.asarray(mesh.points)[:, axes], np.asarray(triangles), data
 
 
+def _outline(triangles: np.ndarray) -> np.ndarray:
+    """The boundary edges (k, 2) of a triangulation: those of one triangle only."""
+    edges = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    return unique[count == 1]
+
+
+def _fem_panels(
+    fig, axes, vtu: Path, scene, cold: float, hot: float, window=None, bar="horizontal"
+) -> None:
+    """The FEM θ (log scale) and the error θ_FEM − θ_DEM on two axes, the domain outlined
+    (the error's zero is white: without the outline the domain would vanish on the page),
+    the punch hatched; ``window`` (x_min, x_max, y_min, y_max) [m] zooms both."""
+    import matplotlib.tri as mtri
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import LogNorm
+    from matplotlib.patches import Rectangle
+
+    points, triangles, data = _fem_section(vtu, scene)
+    mm = 1e3 * points
+    grid = mtri.Triangulation(mm[:, 0], mm[:, 1], triangles)
+    theta = np.clip((data["temperature"] - cold) / (hot - cold), THETA_FLOOR, 1.0)
+    shown = axes[0].tripcolor(grid, theta, shading="gouraud", cmap=TEMPERATURE_MAP,
+                              norm=LogNorm(THETA_FLOOR, 1.0))  # fmt: skip
+    label = f"FEM θ [1], log scale;  T = {cold - _CELSIUS:.4g} °C + {hot - cold:.4g} K · θ"
+    fig.colorbar(shown, ax=axes[0], orientation=bar,
+                 label=label.split(";")[0] if bar == "vertical" else label)  # fmt: skip
+    error = data["error"]
+    if window is not None:  # the colour scale of what the window shows
+        x, y = points[:, 0], points[:, 1]
+        inside = (x >= window[0]) & (x <= window[1]) & (y >= window[2]) & (y <= window[3])
+        error_shown = error[inside] if inside.any() else error
+    else:
+        error_shown = error
+    limit = float(np.nanmax(np.abs(error_shown))) or 1.0
+    shown = axes[1].tripcolor(grid, error, shading="gouraud", cmap=ERROR_MAP, vmin=-limit,
+                              vmax=limit)  # fmt: skip
+    label = "θ_FEM − θ_DEM (DEM coarse-grained to the nodes)  [1]"
+    fig.colorbar(shown, ax=axes[1], orientation=bar,
+                 label="θ_FEM − θ_DEM [1]" if bar == "vertical" else label)  # fmt: skip
+    edges = mm[_outline(triangles)]
+    for ax, title in zip(axes, ("FEM θ", "error"), strict=True):
+        ax.add_collection(LineCollection(edges, colors="dimgray", linewidths=0.8))
+        ax.set_aspect("equal")
+        if bar == "horizontal":
+            ax.set_xlabel("x [mm]")
+        ax.set_title(title)
+        if scene.punch is not None:
+            low, high = (1e3 * b[[0, scene.dim - 1]] for b in scene.punch.bounds())
+            ax.add_patch(Rectangle(low, *(high - low), facecolor="none", edgecolor="black",
+                                   hatch="//", linewidth=1.0, label="punch"))  # fmt: skip
+        if window is not None:
+            ax.set_xlim(1e3 * window[0], 1e3 * window[1])
+            ax.set_ylim(1e3 * window[2], 1e3 * window[3])
+
+
 def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Path:
     """The FEM temperature beside the error θ_FEM − θ_DEM (DEM coarse-grained to the nodes).
 
@@ -298,13 +387,8 @@ def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Pat
     alike and the decades over which heat spreads show; the error on a linear scale
     symmetric about 0. ``vtu`` holds point data ``temperature`` [K] and ``error``.
     """
-    import matplotlib.tri as mtri
-    from matplotlib.colors import LogNorm
-    from matplotlib.patches import Rectangle
-
     plt = _pyplot()
-    points, triangles, data = _fem_section(vtu, scene)
-    grid = mtri.Triangulation(1e3 * points[:, 0], 1e3 * points[:, 1], triangles)
+    points = _fem_section(vtu, scene)[0]
     bottom, top = np.min(points[:, 1]), np.max(points[:, 1])
     if scene.punch is not None:
         top = max(top, scene.punch.bounds()[1][scene.dim - 1])
@@ -312,28 +396,89 @@ def fem_map_figure(vtu: Path, scene, cold: float, hot: float, path: Path) -> Pat
     aspect = (top - bottom) / np.ptp(points[:, 0])
     fig, axes = plt.subplots(1, 2, figsize=(12.0, 5.4 * aspect + 1.5), dpi=140,
                              layout="constrained", sharey=True)  # fmt: skip
-    theta = np.clip((data["temperature"] - cold) / (hot - cold), THETA_FLOOR, 1.0)
-    shown = axes[0].tripcolor(grid, theta, shading="gouraud", cmap=TEMPERATURE_MAP,
-                              norm=LogNorm(THETA_FLOOR, 1.0))  # fmt: skip
-    fig.colorbar(shown, ax=axes[0], orientation="horizontal",
-                 label=f"FEM θ [1], log scale;  T = {cold - _CELSIUS:.4g} °C + "
-                 f"{hot - cold:.4g} K · θ")  # fmt: skip
-    error = data["error"]
-    limit = float(np.nanmax(np.abs(error))) or 1.0
-    shown = axes[1].tripcolor(grid, error, shading="gouraud", cmap=ERROR_MAP, vmin=-limit,
-                              vmax=limit)  # fmt: skip
-    fig.colorbar(shown, ax=axes[1], orientation="horizontal",
-                 label="θ_FEM − θ_DEM (DEM coarse-grained to the nodes)  [1]")  # fmt: skip
-    for ax, title in zip(axes, ("FEM temperature", "error"), strict=True):
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [mm]")
-        ax.set_title(title)
-        if scene.punch is not None:
-            low, high = (1e3 * b[[0, scene.dim - 1]] for b in scene.punch.bounds())
-            ax.add_patch(Rectangle(low, *(high - low), facecolor="none", edgecolor="black",
-                                   hatch="//", linewidth=1.0, label="punch"))  # fmt: skip
+    _fem_panels(fig, axes, vtu, scene, cold, hot)
     axes[0].set_ylim(1e3 * bottom, 1e3 * top)
     axes[0].set_ylabel("z [mm]" if scene.dim == 3 else "y [mm]")
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+# --------------------------------------------------------------------------------------
+# Zoom on the punch
+
+
+#: A particle is in the heated zone the zoom frames when its θ exceeds this (1 % of the
+#: span, 9.8 K on the flagship: the zone DESIGN.md's field metrics are computed over).
+ZOOM_THETA = 0.01
+#: Margin of the zoom around the heated zone and the punch's face, in mean diameters.
+ZOOM_MARGIN = 2.0
+
+
+def zoom_window(scene, cold: float, hot: float) -> tuple[float, float, float, float]:
+    """The window (x_min, x_max, y_min, y_max) [m], in the figures' plane, of the zoomed
+    panels: the particles with θ > :data:`ZOOM_THETA` and the punch's face, with a margin
+    of :data:`ZOOM_MARGIN` mean diameters, the punch's lower part above them, clipped to
+    the box. Needs a punch."""
+    centres, radii, _, rows, axes = _plane(scene)
+    theta = (scene.bodies.temperature[rows] - cold) / (hot - cold)
+    diameter = 2.0 * float(scene.bodies.radius.mean())
+    low, high = (b[axes] for b in scene.punch.bounds())
+    face = float(low[1])
+    x0, x1 = float(low[0]), float(high[0])
+    y0 = face - diameter
+    hot_rows = theta > ZOOM_THETA
+    if hot_rows.any():
+        x0 = min(x0, float((centres[hot_rows, 0] - radii[hot_rows]).min()))
+        x1 = max(x1, float((centres[hot_rows, 0] + radii[hot_rows]).max()))
+        y0 = min(y0, float((centres[hot_rows, 1] - radii[hot_rows]).min()))
+    margin = ZOOM_MARGIN * diameter
+    x0, x1, y0 = x0 - margin, x1 + margin, y0 - margin
+    y1 = face + 0.25 * (face - y0)  # a quarter of the depth shown: the punch's lower part
+    box = scene.box[axes]
+    return max(x0, 0.0), min(x1, float(box[0])), max(y0, 0.0), min(y1, float(box[1]))
+
+
+def zoom_figure(
+    scene,
+    dt: float,
+    vtu: Path | None,
+    cold: float,
+    hot: float,
+    path: Path,
+    window: tuple[float, float, float, float] | None = None,
+) -> Path:
+    """The force chains, the FEM θ and the error, zoomed on one window around the punch
+    (:func:`zoom_window` unless given); without ``vtu`` the force chains alone."""
+    from matplotlib.colors import LogNorm
+
+    plt = _pyplot()
+    window = zoom_window(scene, cold, hot) if window is None else window
+    image, extent = render_force_chains(scene, dt, cold, hot, width=1000, window=window)
+    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
+    panels = 3 if vtu is not None else 1
+    # A thin hot zone is a wide window: the panels one above the other, full width.
+    rows = aspect < 0.6
+    bar = "vertical" if rows else "horizontal"
+    if rows:
+        size = (10.0, panels * (7.6 * aspect + 0.5) + 0.6)
+        grid = {"nrows": panels, "ncols": 1, "sharex": True}
+    else:
+        size = (5.0 * panels, 5.0 * aspect + 1.6)
+        grid = {"nrows": 1, "ncols": panels, "sharey": True}
+    fig, axes = plt.subplots(**grid, figsize=size, dpi=140, layout="constrained", squeeze=False)
+    axes = axes.ravel()
+    axes[0].imshow(image, extent=[1e3 * e for e in extent], interpolation="antialiased")
+    axes[0].set_title("force chains, particles by θ")
+    vertical = "z [mm]" if scene.dim == 3 else "y [mm]"
+    for ax in axes if rows else axes[:1]:
+        ax.set_ylabel(vertical)
+    for ax in axes[-1:] if rows else axes:
+        ax.set_xlabel("x [mm]")
+    mappable = plt.cm.ScalarMappable(LogNorm(THETA_FLOOR, 1.0), TEMPERATURE_MAP)
+    fig.colorbar(mappable, ax=axes[0], orientation=bar, label="DEM θ [1], log scale")
+    if vtu is not None:
+        _fem_panels(fig, axes[1:], vtu, scene, cold, hot, window, bar)
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
@@ -433,14 +578,19 @@ def metrics_history_figure(
     flow_times: np.ndarray,
     flows: dict[str, np.ndarray],
     path: Path,
+    punch: bool = True,
 ) -> Path:
-    """θ error metrics against heating time (left) and the punch's heat flow (right).
+    """θ error metrics against heating time (left) and the punch's heat flow (right; left
+    out when ``punch`` is false, a case without one).
 
     ``series`` maps a label to an error metric at each time [1]; ``flows`` maps a model to
     the punch's heat flow [W] at each of ``flow_times`` [s].
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.4), dpi=140, layout="constrained")
+    panels = 2 if punch else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 4.4), dpi=140,
+                             layout="constrained", squeeze=False)  # fmt: skip
+    axes = axes[0]
     for label, values in series.items():
         values = np.asarray(values, dtype=float)
         axes[0].plot(times, np.where(values > 0, values, np.nan), "-o", markersize=3, label=label)
@@ -448,11 +598,13 @@ def metrics_history_figure(
     axes[0].set_xlabel("heating time t [s]")
     axes[0].set_ylabel("error of θ  [1]")
     axes[0].set_title("DEM–FEM difference")
-    for label, values in flows.items():
-        axes[1].plot(flow_times, np.asarray(values, dtype=float), "-o", markersize=3, label=label)
-    axes[1].set_xlabel("heating time t [s]")
-    axes[1].set_ylabel("heat flow out of the punch [W]")
-    axes[1].set_title("punch heat flow")
+    if punch:
+        for label, values in flows.items():
+            axes[1].plot(flow_times, np.asarray(values, dtype=float), "-o", markersize=3,
+                         label=label)  # fmt: skip
+        axes[1].set_xlabel("heating time t [s]")
+        axes[1].set_ylabel("heat flow out of the punch [W]")
+        axes[1].set_title("punch heat flow")
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
         if ax.get_legend_handles_labels()[0]:

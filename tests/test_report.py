@@ -3,20 +3,22 @@
 from __future__ import annotations
 
 import base64
+import copy
 import json
 import re
-import tomllib
+import shutil
 
-import matplotlib
 import numpy as np
 import pytest
 from PIL import Image
 
-from coupling import cli
-from coupling.figures import TEMPERATURE_MAP, render_force_chains
-from coupling.report import load_run, verdict, write_report
+from cases import load_case
+from coupling import cli, report_html
+from coupling.figures import render_force_chains, temperature_colormap, zoom_window
+from coupling.report import load_run, run_verdict, write_report
 from dem.errors import EXIT_INPUT_ERROR, InputError, RunError
 from dem.io.state import read_state
+from dem.rundir import read_manifest
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -64,41 +66,106 @@ def test_report_is_one_self_contained_file(run, capsys):
         assert png.read_bytes() in embedded
 
 
-def test_report_holds_the_verdict_and_the_metrics_table(run):
+def _section(text: str, start: str, end: str) -> str:
+    text = text[text.index(start) :]
+    return text[: text.index(end)]
+
+
+def test_report_shows_the_verdict_the_run_wrote_with_its_checks(run):
     text = (run / "report" / "index.html").read_text(encoding="utf-8")
-    metrics = json.loads((run / "metrics.json").read_text())
-    tolerances = tomllib.loads((run / "case.toml").read_text())["compare"]
-    checks = verdict(load_run(run))["checks"]
-    assert checks, "the smoke case sets tolerances: there is something to check"
-    summary = text[text.index('<div class="summary') :]
-    summary = summary[: summary.index("</div>")]
-    passed = all(c["passed"] for c in checks)
-    assert f'<span class="badge {"pass" if passed else "fail"}">' in summary
-    if "verdict" in metrics:
-        assert metrics["verdict"]["passed"] == passed
-    table = text[text.index('id="metrics-table"') :]
-    table = table[: table.index("</table>")]
-    rows = table.split("<tr>")[2:]
-    assert len(rows) == len(checks)
-    for check, row in zip(checks, rows, strict=True):
-        # The verdict of a row is its value against the case file's own tolerance.
-        key = check["key"].removeprefix("compare.")
-        assert check["tolerance"] == tolerances[key]
-        expected = check["value"] is not None and check["value"] <= tolerances[key]
-        assert f">{'pass' if expected else 'fail'}</span>" in row
-        assert check["name"] in row
-    # The per-output table lists every output time of the comparison.
-    assert text.count("<tr><td") >= len(metrics["per_time"])
-    for word in ("seed", "numpy", "pyvista", "wall time [s]"):
+    written = json.loads((run / "metrics.json").read_text())["verdict"]
+    summary = _section(text, '<div class="summary', "</div>")
+    assert f'<span class="badge {written["outcome"]}">' in summary
+    assert "recomputed" not in summary  # the run wrote a verdict: none is computed here
+    rows = _section(text, 'id="metrics-table"', "</table>").split("<tr>")[2:]
+    assert len(rows) == len(written["checks"])
+    for check, row in zip(written["checks"], rows, strict=True):
+        assert f"<code>{check['metric']}</code>" in row
+        state = "pass" if check["passed"] else "fail"
+        assert f">{state}</span>" in row or f">({state})</span>" in row
+    for word in ("seed", "numpy", "pyvista", "wall time [s]", "pyamg"):
         assert word in text
+
+
+def test_one_verdict_whatever_the_report_would_have_said(run, monkeypatch):
+    """The issue's case: relative L2 0.9 at the centres, 0.1 coarse-grained, tolerance 0.5.
+    The report shows what metrics.json says, and recomputes, for a run without a verdict,
+    exactly what coupling.verdict gives — there is no second verdict in the report."""
+    verdict_module = pytest.importorskip("coupling.verdict")
+    data = load_run(run)
+    case = load_case(run / "case.toml", ["compare.relative_l2=0.5"])
+    metrics = copy.deepcopy(data.metrics)
+    metrics["final"]["relative_l2"] = 0.9
+    metrics["coarse_grained"]["final"]["relative_l2"] = 0.1
+    if "heated" in metrics["coarse_grained"]:
+        metrics["coarse_grained"]["heated"]["final"]["relative_l2"] = 0.1
+    expected = verdict_module.verdict(metrics, case)
+    for written in (expected, {**expected, "outcome": "fail", "summary": "FAIL — written"}):
+        data.metrics = {**metrics, "verdict": written}
+        shown = run_verdict(data)
+        assert not shown["recomputed"]
+        assert shown["outcome"] == written["outcome"] and shown["checks"] == written["checks"]
+    data.metrics = {key: value for key, value in metrics.items() if key != "verdict"}
+    monkeypatch.setattr("cases.loader.load_case", lambda path, overrides=(): case)
+    recomputed = run_verdict(data)
+    assert recomputed["recomputed"]
+    assert {k: recomputed[k] for k in expected} == expected
+    # The one verdict reads the coarse-grained L2 (0.1 ≤ 0.5), not the centres' 0.9.
+    (l2,) = [c for c in recomputed["checks"] if c["key"] == "compare.relative_l2"]
+    assert l2["value"] == 0.1 and l2["passed"]
+    assert "recomputed it" in report_html._summary(data, recomputed)
+
+
+@pytest.mark.parametrize("outcome", ["pass", "fail", "outside"])
+def test_the_three_outcomes_read_differently(run, outcome):
+    data = load_run(run)
+    result = {**run_verdict(data), "outcome": outcome, "summary": f"{outcome.upper()} — why"}
+    if outcome == "outside":
+        regime = result.get("regime") or {}
+        result["regime"] = {**regime, "inside": False,
+                            "reason": "outside the continuum's range: ℓ/d = 0.6 is below 3"}  # fmt: skip
+    html = report_html._summary(data, result)
+    assert f'<div class="summary {outcome}">' in html
+    label = {"pass": "pass", "fail": "fail", "outside": "outside the continuum&#x27;s range"}
+    assert f'<span class="badge {outcome}">{label[outcome]}</span>' in html
+    if outcome == "outside":
+        assert "ℓ/d = 0.6 is below 3" in html and "<b>Regime</b>" in html
+        # Outside the range the checks are shown, bracketed: they decide nothing.
+        table = report_html._metrics_html(data, result)
+        assert "decide nothing" in table and 'class="badge muted">(' in table
+
+
+def test_the_tables_give_every_number_its_unit(run):
+    pytest.importorskip("coupling.metrics")  # the units table the comparison writes
+    text = (run / "report" / "index.html").read_text(encoding="utf-8")
+    checks = _section(text, 'id="metrics-table"', "</table>")
+    assert "<th>unit</th>" in checks
+    for row in checks.split("<tr>")[2:]:
+        unit = re.findall(r"<td[^>]*>(.*?)</td>", row)[3]
+        assert unit and unit != "—", row
+    per_time = _section(text, "θ errors at each output", "</table>")
+    for header in re.findall(r"<th>(.*?)</th>", per_time):
+        assert re.search(r"\[(s|1)\]$", header), header
+    scales = _section(text, "<h3>Scale figures</h3>", "</table>")
+    for row in scales.split("<tr>")[2:]:
+        assert re.findall(r"<td[^>]*>(.*?)</td>", row)[2] not in ("", "—"), row
+    # The boundary coefficients of a 2D case are per unit length of boundary.
+    assert "<th>h [W/(K·m)]</th>" in text and "<th>ΣH_w [W/K]</th>" in text
+    # Radiation off: the ratio says it is what radiation would add, not what it does.
+    case = load_run(run).case
+    if not case["heat"].get("radiation"):
+        assert "radiation off in this case" in text
 
 
 def test_every_figure_is_not_blank(run):
     pngs = sorted((run / "report").glob("*.png"))
     names = {p.stem for p in pngs}
-    assert {"force_chains", "probes", "ledgers", "metrics"} <= names
+    assert {"force_chains", "probes", "ledgers", "metrics", "zoom"} <= names
     if (run / "fem" / "final.vtu").exists():
         assert "fem_maps" in names
+    # Every figure of the page is listed in the run's manifest (--force removes them).
+    listed = {f["path"] for f in read_manifest(run)["files"]}
+    assert {f"report/{p.name}" for p in pngs} | {"report/index.html"} <= listed
     for png in pngs:
         image = np.asarray(Image.open(png).convert("RGB"))
         assert image.std() > 10, png.name  # a uniform image has 0
@@ -112,7 +179,7 @@ def _colour_shares(image: np.ndarray, extent, scene) -> tuple[float, float, floa
     """Shares of the image at the colour map's hot end, at its cold end, and black
     (contacts), beside the punch's share of the framed region."""
     pixels = image.reshape(-1, 3).astype(int)
-    cmap = matplotlib.colormaps[TEMPERATURE_MAP]
+    cmap = temperature_colormap()
 
     def share(rgba) -> float:
         colour = np.round(np.array(rgba[:3]) * 255)
@@ -121,7 +188,12 @@ def _colour_shares(image: np.ndarray, extent, scene) -> tuple[float, float, floa
         return float(np.mean(np.abs(pixels - colour).max(axis=1) <= 4))
 
     low, high = (bound[[0, scene.dim - 1]] for bound in scene.punch.bounds())
-    punch = np.prod(high - low) / ((extent[1] - extent[0]) * (extent[3] - extent[2]))
+    # The punch within the framed region (a zoom cuts its upper part).
+    low = np.maximum(low, [extent[0], extent[2]])
+    high = np.minimum(high, [extent[1], extent[3]])
+    punch = np.prod(np.clip(high - low, 0.0, None)) / (
+        (extent[1] - extent[0]) * (extent[3] - extent[2])
+    )
     return share(cmap(1.0)), share(cmap(0.0)), float(np.mean(pixels.max(axis=1) < 40)), punch
 
 
@@ -138,6 +210,29 @@ def test_force_chains_span_the_colour_map_and_frame_the_punch(run):
     # θ below the floor (measured 0.38 of the image); the contacts are black bands.
     assert cold > 0.25
     assert black > 0.01
+
+
+def test_the_zoom_frames_the_heated_zone_under_the_punch(run):
+    data = load_run(run)
+    state = read_state(data.states[-1])
+    window = zoom_window(state, data.cold, data.hot)
+    low, high = (b[[0, 1]] for b in state.punch.bounds())
+    # The window holds the punch's face and every particle above θ = 0.01, inside the box.
+    theta = (state.bodies.temperature - data.cold) / (data.hot - data.cold)
+    hot = state.bodies.position[theta > 0.01]
+    assert len(hot) > 0
+    assert window[0] <= min(low[0], hot[:, 0].min()) and window[1] >= max(high[0], hot[:, 0].max())
+    assert window[2] <= hot[:, 1].min() and window[2] < low[1] < window[3]
+    assert 0.0 <= window[0] and window[1] <= state.box[0] and 0.0 <= window[2]
+    full = (state.box[0]) * (low[1] + 0.02)
+    assert (window[1] - window[0]) * (window[3] - window[2]) < 0.25 * full  # a zoom indeed
+    image, extent = render_force_chains(state, 1e-3, data.cold, data.hot, width=800,
+                                        window=window)  # fmt: skip
+    assert tuple(extent) == pytest.approx(window)
+    hot_share, cold_share, black, punch = _colour_shares(image, extent, state)
+    # Zoomed, the punch's cut-off lower part covers its share of the window (10 % as above).
+    assert hot_share == pytest.approx(punch, rel=0.1)
+    assert cold_share > 0.05 and black > 0.005
 
 
 def test_force_chains_in_3d_show_the_slab_through_the_punch_axis():
@@ -195,24 +290,98 @@ def test_bad_run_directories_are_input_errors(tmp_path, capsys, run):
     assert err.count("\n") == 1 and "heat_*.h5" in err and "Traceback" not in err
 
 
-def test_verdict_of_a_run_without_one_comes_from_the_case_tolerances(run):
-    data = load_run(run)
-    data.metrics.pop("verdict", None)
-    result = verdict(data)
-    assert result["computed_by_report"]
-    tolerances = data.case["compare"]
-    final = data.metrics["final"]
-    by_key = {c["key"]: c for c in result["checks"]}
-    for key in ("relative_l2", "relative_linf", "mean_absolute"):
-        check = by_key[f"compare.{key}"]
-        assert check["value"] == final[key]
-        assert check["passed"] == (final[key] <= tolerances[key])
-    # The punch's heat over the window, DEM from heat.csv against the FEM ledger.
-    punch = data.heat["reservoir_punch"]
-    fem = data.metrics["ledgers"]["fem"]["terms"]["punch"]
-    dem = punch[-1] - punch[0]
-    assert by_key["compare.punch_heat"]["value"] == pytest.approx(abs(fem - dem) / dem)
-    assert result["passed"] == all(c["passed"] for c in result["checks"])
+def _copy(run, tmp_path):
+    target = tmp_path / "copy"
+    shutil.copytree(run, target, ignore=shutil.ignore_patterns("report"))
+    return target
+
+
+def test_a_directory_holding_files_of_two_runs_is_refused(run, tmp_path, capsys):
+    target = _copy(run, tmp_path)
+    assert load_run(target).manifest["run_id"] == read_manifest(run)["run_id"]
+    metrics = json.loads((target / "metrics.json").read_text())
+    assert metrics["run_id"] == read_manifest(run)["run_id"]
+    # metrics.json of another run.
+    (target / "metrics.json").write_text(json.dumps({**metrics, "run_id": "20000101T000000Z-0"}))
+    with pytest.raises(InputError, match=r"metrics\.json \(run 20000101T000000Z-0\)"):
+        load_run(target)
+    (target / "metrics.json").write_text(json.dumps(metrics))
+    # A heat file of another run: changed after the manifest.
+    with (target / "heat.csv").open("a") as file:
+        file.write((target / "heat.csv").read_text().splitlines()[-1] + "\n")
+    assert _with_report(["report", str(target)]) == EXIT_INPUT_ERROR
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "heat.csv (changed" in err and "Traceback" not in err
+
+
+def test_compare_then_run_force_then_report_is_refused_not_mixed(run, tmp_path, capsys):
+    """The issue's scenario, the second run a cheap one: `run --force` into a comparison's
+    directory removes what the comparison wrote, so the report finds no comparison."""
+    target = _copy(run, tmp_path)
+    user = target / "my_notes.txt"
+    user.write_text("mine")
+    assert cli.main(["run", "two_spheres", "--force", "--out", str(target)]) == 0
+    capsys.readouterr()
+    assert (
+        not (target / "metrics.json").exists()
+        and not (target / "fem").joinpath("final.vtu").exists()
+    )
+    assert not list((target / "state").glob("heat_*.h5")) or all(
+        p.stat().st_mtime >= (target / "case.toml").stat().st_mtime
+        for p in (target / "state").glob("heat_*.h5")
+    )  # whatever heat files are there are the second run's
+    assert user.read_text() == "mine"
+    assert _with_report(["report", str(target)]) == EXIT_INPUT_ERROR
+    assert "metrics.json" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_issues_scenario_with_the_flagship(run, tmp_path, capsys):
+    target = _copy(run, tmp_path)
+    argv = ["run", "punch_2d", "--smoke", "--set", "heat.duration=5", "--force", "--out"]
+    assert cli.main([*argv, str(target)]) == 0
+    capsys.readouterr()
+    assert _with_report(["report", str(target)]) == EXIT_INPUT_ERROR
+    assert "metrics.json" in capsys.readouterr().err
+
+
+def test_report_defaults_to_the_current_run_directory(run, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert _with_report(["report"]) == EXIT_INPUT_ERROR
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a run directory" in err
+    monkeypatch.setattr("coupling.report.write_report", lambda path: path / "report/index.html")
+    monkeypatch.chdir(run)
+    assert _with_report(["report"]) == 0
+    assert capsys.readouterr().out.strip() == str(run / "report" / "index.html")
+
+
+@pytest.fixture(scope="module")
+def lattice(tmp_path_factory):
+    """The smoke lattice comparison (8 columns, no punch) and its report."""
+    out = tmp_path_factory.mktemp("lattice") / "run"
+    assert cli.main(["compare", "lattice_2d", "--smoke", "--out", str(out)]) == 0
+    assert _with_report(["report", str(out)]) == 0
+    return out
+
+
+def test_the_lattice_report_drops_what_does_not_apply(lattice):
+    text = (lattice / "report" / "index.html").read_text(encoding="utf-8")
+    captions = " ".join(re.findall(r"<figcaption>(.*?)</figcaption>", text, flags=re.S))
+    summary = _section(text, '<div class="summary', "</div>")
+    headings = " ".join(re.findall(r"<h[23][^>]*>(.*?)</h[23]>", text))
+    for part in (captions, summary, headings):
+        assert "punch" not in part.lower(), part
+    assert not (lattice / "report" / "zoom.png").exists()
+    # The metrics figure has one panel (no punch heat flow): narrower than the punch's two.
+    width = Image.open(lattice / "report" / "metrics.png").size[0]
+    assert width < 0.6 * 11.0 * 140
+    # The perfect-conductor walls: "perfect", not a Robin number of 10¹⁴.
+    boundaries = _section(text, "FEM boundary conditions", "</table>")
+    assert "perfect (imposed T)" in boundaries
+    assert not re.search(r"e\+1[0-9]", boundaries)
+    assert "A lattice: the whole slab heats" in summary
+    assert re.search(r'<span class="badge (pass|fail)">', summary)
 
 
 def test_no_renderer_is_a_clear_error(monkeypatch):
