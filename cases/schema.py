@@ -464,21 +464,60 @@ class CompareSpec:
         0.0, unit="m", check=nonnegative,
         doc="coarse-graining cell of the homogenisation (0: four mean particle diameters)",
     )  # fmt: skip
+    conductivity: str = key(
+        "affine", check=one_of("affine", "virtual"),
+        doc="the continuum's K: 'affine', (1/V) Σ H l⊗l of the frozen network (an upper bound "
+        "on a disordered packing); 'virtual', that field scaled per axis by the DEM's own "
+        "effective conductivity over the affine one, one ratio for the bed "
+        "(coupling.virtual.virtual_conductivity_field)",
+    )  # fmt: skip
+    boundary: str = key(
+        "uniform", check=one_of("uniform", "contacts"),
+        doc="the punch's and walls' Robin coefficients: 'uniform', each part's ΣH spread evenly "
+        "over it; 'contacts', a field along the part where its contacts sit "
+        "(coupling.boundary_field.boundary_field)",
+    )  # fmt: skip
     relative_l2: float = key(
-        1.0, unit="-", check=positive,
-        doc="tolerance on the final relative L2 error of θ, DEM field coarse-grained onto the mesh",
+        0.2, unit="-", check=positive,
+        doc="tolerance on the final relative L2 error of θ: a punch case's over the heated zone "
+        "(θ > 0.01 in either model) on the mesh, the DEM coarse-grained; a lattice case's at "
+        "the particle centres. Default: issue 12's agreement target, provisional until the "
+        "regime study (docs/validation.md)",
+    )  # fmt: skip
+    punch_heat: float = key(
+        0.1, unit="-", check=positive,
+        doc="tolerance on |Q_FEM − Q_DEM| / Q_DEM, the heat delivered by the punch over the "
+        "window. Default: issue 12's agreement target, provisional until the regime study",
     )  # fmt: skip
     relative_linf: float = key(
         1.0, unit="-", check=positive,
-        doc="tolerance on the final relative L∞ error of θ, DEM field coarse-grained onto the mesh",
+        doc="lattice cases: tolerance on the final relative L∞ error of θ at the centres",
     )  # fmt: skip
     mean_absolute: float = key(
         0.05, unit="-", check=positive,
-        doc="tolerance on the final mean |Δθ| at the particle centres",
+        doc="lattice cases: tolerance on the final mean |Δθ| at the centres (a punch case "
+        "does not check it: a bed that stays cold in both models makes it small)",
     )  # fmt: skip
-    punch_heat: float = key(
-        0.5, unit="-", check=positive,
-        doc="tolerance on |Q_FEM − Q_DEM| / Q_DEM, the heat delivered by the punch over the window",
+    max_absolute: float = key(
+        0.05, unit="-", check=positive,
+        doc="lattice cases: tolerance on the final max |Δθ| at the centres",
+    )  # fmt: skip
+    min_order: float = key(
+        1.7, unit="-", check=positive,
+        doc="lattice cases: least fitted order of the DEM–FEM difference as the lattice is "
+        "refined at fixed K and C (2 for a finite-difference scheme; 1.7 allows the coarse "
+        "levels' pre-asymptotic error)",
+    )  # fmt: skip
+    min_penetration_diameters: float = key(
+        8.0, unit="-", check=nonnegative,
+        doc="punch cases: below this penetration length ℓ/d of the DEM (θ = 0.1 on the axis, "
+        "mean diameters) the outcome is 'outside' the continuum's range. Provisional (issue "
+        "18 measured agreement from ℓ/d ≈ 9) until the regime study sets it",
+    )  # fmt: skip
+    min_heated_particles: int = key(
+        50, check=nonnegative,
+        doc="punch cases: with fewer particles above θ = 0.1 at the end the outcome is "
+        "'outside' the continuum's range. Provisional until the regime study sets it",
     )  # fmt: skip
 
 

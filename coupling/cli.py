@@ -11,6 +11,11 @@
 
 A user error (bad case, bad value, unreadable file) prints one line naming the field and
 the value, with no traceback, and exits with :data:`dem.errors.EXIT_INPUT_ERROR`.
+
+A comparison's outcome (:mod:`coupling.verdict`): ``pass`` and ``outside`` (the continuum's
+range) exit 0, ``fail`` exits 0 — the verdict is reported; with ``--strict`` ``fail`` exits
+:data:`EXIT_REGRESSION` and ``outside`` :data:`EXIT_OUTSIDE`. A baseline that does not hold
+(``--baseline``) exits :data:`EXIT_REGRESSION` whatever the verdict.
 """
 
 from __future__ import annotations
@@ -26,12 +31,26 @@ from pathlib import Path
 
 from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
 
-#: Exit code of a comparison outside its tolerances or worse than its baseline.
+#: Exit code of a comparison that changed against its baseline, or (``--strict``) whose
+#: verdict is "fail".
 EXIT_REGRESSION = 5
+#: Exit code of a comparison outside the continuum's range, with ``--strict``.
+EXIT_OUTSIDE = 6
 #: Exit code of an interrupted run (Ctrl-C), as a shell reports SIGINT.
 EXIT_INTERRUPTED = 130
 
-__all__ = ["main"]
+__all__ = ["EXIT_OUTSIDE", "EXIT_REGRESSION", "exit_code", "main", "summary_table", "version"]
+
+
+def version() -> str:
+    """The workbench's version (the installed distribution's, else pyproject's)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("demfem-workbench")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -59,11 +78,13 @@ def _parser() -> argparse.ArgumentParser:
         prog="demfem",
         description="DEM-FEM thermal validation workbench: NSCD thermal DEM of granular media "
         "and its continuum FEM reference.",
-        epilog=f"Exit codes: 0 success, 2 bad command line, {EXIT_INPUT_ERROR} invalid input "
-        f"(case, value or file), {EXIT_RUN_FAILED} run stopped on a numerical failure, "
-        f"{EXIT_REGRESSION} comparison outside its tolerances or its baseline, "
-        f"{EXIT_INTERRUPTED} interrupted (Ctrl-C).",
+        epilog=f"Exit codes: 0 success (and any verdict without --strict), 2 bad command line, "
+        f"{EXIT_INPUT_ERROR} invalid input (case, value or file), {EXIT_RUN_FAILED} run stopped "
+        f"on a numerical failure, {EXIT_REGRESSION} comparison changed against its baseline "
+        f"(or, with --strict, verdict 'fail'), {EXIT_OUTSIDE} with --strict: outside the "
+        f"continuum's range, {EXIT_INTERRUPTED} interrupted (Ctrl-C).",
     )
+    parser.add_argument("--version", action="version", version=f"demfem {version()}")
     commands = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
 
     listing = commands.add_parser("list", help="list the bundled cases")
@@ -128,8 +149,9 @@ def _parser() -> argparse.ArgumentParser:
         "--baseline",
         type=Path,
         metavar="FILE",
-        help=f"regression baseline (JSON): exit {EXIT_REGRESSION} if a metric is worse than "
-        "its baseline by more than its tolerance",
+        help=f"regression baseline (JSON): exit {EXIT_REGRESSION} if a metric moved from its "
+        "baseline by more than its reproducibility tolerance (this decides the exit code, "
+        "whatever the verdict)",
     )
     compare.add_argument(
         "--report", action="store_true", help="also write the HTML report (report/index.html)"
@@ -137,21 +159,28 @@ def _parser() -> argparse.ArgumentParser:
     compare.add_argument(
         "--strict",
         action="store_true",
-        help=f"exit {EXIT_REGRESSION} when the verdict fails (a metric beyond the tolerance of "
-        "the case's [compare] section); without it the verdict is reported only",
+        help=f"exit {EXIT_REGRESSION} when the verdict is 'fail' (a check beyond the tolerance "
+        f"of the case's [compare] section) and {EXIT_OUTSIDE} when it is 'outside' the "
+        "continuum's range; without it the verdict is reported only",
     )
     compare.set_defaults(handler=_compare)
 
     baseline = commands.add_parser(
         "baseline",
-        help="record a regression baseline: the case's metrics, and tolerances from the spread "
-        "over beds deposited from other seeds",
+        help="record a regression baseline: the case's metrics, tolerances from their "
+        "reproducibility over repeated runs, and the spread over beds from other seeds beside",
     )
     _case_arguments(baseline)
     baseline.add_argument("--out", type=Path, required=True, help="the baseline file (JSON)")
     baseline.add_argument(
-        "--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="ensemble seeds"
-    )
+        "--seeds", type=int, nargs="*", default=[1, 2, 3, 4, 5],
+        help="seeds of the beds of the ensemble (reported, decides nothing; none: no ensemble)",
+    )  # fmt: skip
+    baseline.add_argument(
+        "--repeats", type=int, default=2,
+        help="runs of the committed bed in each mode (deterministic, threaded) whose spread is "
+        "the tolerance (default 2)",
+    )  # fmt: skip
     baseline.set_defaults(handler=_baseline)
 
     fclib = commands.add_parser(
@@ -275,7 +304,8 @@ def phase_table(phases, simulation) -> str:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from coupling.compare import compare, write_metrics
+    from coupling.compare import compare
+    from coupling.metrics import write_metrics
     from dem.rundir import RunDirectory
 
     if args.repack:
@@ -288,9 +318,10 @@ def _compare(args: argparse.Namespace) -> int:
             "(run it with demfem run)",
         )  # fmt: skip
     if args.baseline is not None:
-        from coupling.regression import read_baseline
+        from coupling.regression import check_baseline
 
-        read_baseline(args.baseline)  # a bad baseline is refused before the run
+        # A bad baseline, or one recorded for another run, is refused before the run.
+        check_baseline({}, args.baseline, case.case.name, args.smoke, args.overrides)
     out = args.out if args.out is not None else Path("runs") / case.case.name
     run_dir = RunDirectory(out, case, force=args.force)
     try:
@@ -306,83 +337,145 @@ def _compare(args: argparse.Namespace) -> int:
         report = write_report(run_dir.path)
         result.metrics["timings"]["report"] = time.perf_counter() - started
         write_metrics(run_dir.path / "metrics.json", result.metrics)
-    print(summary_table(result.metrics))
-    if report is not None:
-        print(f"report: {report}")
-    passed = result.metrics.get("verdict", {}).get("passed", True)
-    code = EXIT_REGRESSION if args.strict and not passed else 0
+    checks = None
     if args.baseline is not None:
         from coupling.regression import check_baseline
 
-        checks = check_baseline(result.metrics, args.baseline)
-        print(f"\nagainst the baseline {args.baseline}:")
-        print("\n".join("  " + check.line() for check in checks))
-        if not all(check.passed for check in checks):
-            print("demfem: a metric is worse than its baseline beyond its tolerance", file=sys.stderr)
-            code = EXIT_REGRESSION
+        checks = check_baseline(
+            result.metrics, args.baseline, case.case.name, args.smoke, args.overrides
+        )
+    print(summary_table(result.metrics, baseline=checks, strict=args.strict))
+    if report is not None:
+        print(f"report: {report}")
+    if checks is not None:
+        print(baseline_lines(checks, args.baseline))
+    code = exit_code(result.metrics["verdict"]["outcome"], args.strict, checks)
+    if checks is not None and code == EXIT_REGRESSION and not all(c.passed for c in checks):
+        print(
+            "demfem: a metric moved from its baseline beyond its reproducibility", file=sys.stderr
+        )
     return code
 
 
-def summary_table(metrics: dict) -> str:
-    """The end-of-comparison summary: the verdict's checks, the scales, the timings (the
-    lines whose metrics the comparison has: a lattice case has no punch)."""
+def exit_code(outcome: str, strict: bool, baseline=None) -> int:
+    """The exit code of a comparison (module docstring): a baseline that does not hold
+    decides; else 0, or with ``strict`` :data:`EXIT_REGRESSION` for "fail" and
+    :data:`EXIT_OUTSIDE` for "outside"."""
+    if baseline is not None and not all(check.passed for check in baseline):
+        return EXIT_REGRESSION
+    if strict and outcome == "fail":
+        return EXIT_REGRESSION
+    if strict and outcome == "outside":
+        return EXIT_OUTSIDE
+    return 0
+
+
+def baseline_lines(checks, path) -> str:
+    """The baseline's checks, with which decides: the reproducibility tolerance."""
+    held = all(check.passed for check in checks)
+    lines = [
+        "",
+        f"regression against the baseline {path} — this decides the exit code "
+        f"({'held' if held else 'CHANGED'}): each metric within its reproducibility tolerance; "
+        "the spread over beds of other seeds is shown beside, deciding nothing",
+    ]
+    lines += ["  " + check.line() for check in checks]
+    return "\n".join(lines)
+
+
+def summary_table(metrics: dict, baseline=None, strict: bool = False) -> str:
+    """The end-of-comparison summary: the verdict's checks, the regime line, the scales, the
+    timings, then the outcome (the lines whose metrics the comparison has: a lattice case
+    has no punch). With ``baseline`` (its checks) the last line says which decides."""
+    from coupling.verdict import check_lines, regime_line
+
     lines = ["", "DEM against FEM, at the end of the heating window", ""]
     verdict = metrics.get("verdict")
     if verdict:
-        lines.append(f"  {'check':<30} {'value':>10} {'tolerance':>10}  verdict")
+        lines += check_lines(verdict)
         for check in verdict["checks"]:
-            value = "n/a" if check["value"] is None else f"{check['value']:.3g}"
-            lines.append(
-                f"  {check['name']:<30} {value:>10} {check['tolerance']:>10.3g}  "
-                f"{'pass' if check['passed'] else 'FAIL'}"
-            )
+            lines.append(f"    {check['name']}: tolerance from {check['origin']}")
+        lines.append("")
+        lines.append("  " + regime_line(verdict.get("regime")))
+        if verdict.get("regime"):
+            lines.append("  " + verdict["regime"]["reason"])
         lines.append("")
     final = metrics["final"]
     lines.append(
         f"  at the particle centres: relative L2 {_number(final['relative_l2'])}, "
-        f"L∞ {_number(final['relative_linf'])}, mean |Δθ| {final['mean_absolute']:.3g}"
+        f"L∞ {_number(final['relative_linf'])}, mean |Δθ| {_number(final['mean_absolute'])}"
     )
+    coarse = metrics.get("coarse_grained")
+    if coarse:
+        lines.append(
+            f"  on the mesh (DEM coarse-grained): relative L2 whole domain "
+            f"{_number(coarse['final']['relative_l2'])}, heated zone "
+            f"{_number(coarse['heated']['final']['relative_l2'])}"
+        )
     if "punch_heat" in metrics:
         heat = metrics["punch_heat"]
         lines.append(
             f"  punch heat over the window: DEM {heat['dem']:.4g} J, FEM {heat['fem']:.4g} J"
         )
-    if "penetration" in metrics:
-        penetration = metrics["penetration"]
+    if "lattice" in metrics and "order" in metrics["lattice"]:
+        levels = metrics["lattice"]["levels"]
         lines.append(
-            f"  heat penetration (θ = 0.1 on the axis): DEM {_depth(penetration['dem_diameters'])}, "
-            f"FEM {_depth(penetration['fem_diameters'])}"
+            f"  lattice {metrics['lattice']['kind']}: columns {levels['columns']}, max |Δθ| "
+            + ", ".join(f"{v:.3g}" for v in levels["max_absolute"])
         )
-    if "radiation_over_convection" in metrics:
+    if metrics.get("radiation_over_convection") is not None:
+        off = "" if metrics.get("radiation", True) else " (radiation is off in this run)"
         lines.append(
             "  radiation / convection at the punch temperature: "
-            f"{_number(metrics['radiation_over_convection'])}"
+            f"{_number(metrics['radiation_over_convection'])}{off}"
         )
     if metrics.get("timings"):
         lines.append(
             "  wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in metrics["timings"].items())
         )
     if verdict:
-        lines += ["", "verdict: PASS" if verdict["passed"] else
-                  "verdict: FAIL (a metric beyond the tolerance of the case's [compare] section; "
-                  "docs/validation.md discusses where a continuum cannot follow the DEM)"]  # fmt: skip
+        lines += ["", f"verdict: {verdict['summary']}"]
+        meaning = {
+            "pass": "",
+            "fail": "the continuum does not match the DEM within the case's tolerances "
+            "(docs/validation.md discusses where a continuum cannot follow the DEM)",
+            "outside": "the heated zone is too thin for any continuum to follow the DEM; the "
+            "outcome says nothing about the DEM (docs/validation.md)",
+        }[verdict["outcome"]]
+        if baseline is not None:
+            meaning = (meaning + "; " if meaning else "") + (
+                "the regression check below decides the exit code"
+            )
+        elif not strict and verdict["outcome"] != "pass":
+            meaning += "; exit code 0 (--strict makes it a failure)"
+        if meaning:
+            lines.append(f"  ({meaning})")
     return "\n".join(lines)
 
 
 def _baseline(args: argparse.Namespace) -> int:
+    import numba
+
     from cases import case_path, load_case
     from coupling.compare import compare
     from coupling.regression import make_baseline
 
     path = case_path(args.case)
     given = load_case(path)
-    overrides = [*(given.case.smoke if args.smoke else []), *args.overrides, "output.vtu=false"]
+    smoke = list(given.case.smoke) if args.smoke else []
     name = given.case.name
+    floor = load_case(path, [*smoke, *args.overrides]).mechanics.tolerance
+    threads = numba.config.NUMBA_NUM_THREADS
 
-    def run(extra):
-        return compare(load_case(path, extra)).metrics
+    def run(extra, deterministic):
+        # A deterministic run sets numba to one thread for the process: undo it for the next.
+        numba.set_num_threads(threads)
+        mode = ["run.deterministic=true"] if deterministic else ["run.deterministic=false"]
+        return compare(load_case(path, [*smoke, *extra, "output.vtu=false", *mode])).metrics
 
-    baseline = make_baseline(run, name, overrides, args.seeds, progress=print)
+    baseline = make_baseline(run, name, args.smoke, args.overrides, args.seeds,
+                             repeats=args.repeats, progress=print, floor=floor)  # fmt: skip
+    numba.set_num_threads(threads)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(baseline, indent=2) + "\n")
     print(f"baseline written to {args.out}")
@@ -391,10 +484,6 @@ def _baseline(args: argparse.Namespace) -> int:
 
 def _number(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.3g}"
-
-
-def _depth(diameters: float | None) -> str:
-    return "beyond the bed" if diameters is None else f"{diameters:.2g} mean diameters"
 
 
 def _fclib(args: argparse.Namespace) -> int:

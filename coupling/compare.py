@@ -1,21 +1,28 @@
-"""DEM against FEM on one case (DESIGN.md, The comparison layer).
+"""DEM against FEM on one punch case (DESIGN.md, The comparison layer).
 
-:func:`compare` runs the DEM of a punch case (:class:`dem.simulation.Simulation`: the punch
+:func:`compare` runs the DEM of a punch case (:func:`coupling.pipeline.run_dem`: the punch
 pressed in, the bed at rest, the mechanics frozen, the heating), and from the DEM's state
-at the moment the mechanics froze derives the continuum model — never fitted to the
-answer:
+at the moment the mechanics froze (seen through the simulation's ``on_freeze`` observer
+hook) derives the continuum model — never fitted to the answer:
 
 * the geometry: :func:`fem_reference.punch_geometry` from the case and that state;
 * K, C and h_a per element: the kernel-homogenised fields at the element's centroid
   (:func:`coupling.homogenise.kernel_homogenise`, width ``compare.width``, normalised by the
   kernel's weight inside the domain so that they keep their bulk values up to the punch
   face and the walls, where grid cells cut by the edge halve them), from the frozen
-  network's conductances;
-* the punch and the walls: Robin conditions with the coefficients of
-  :func:`coupling.homogenise.boundary_conductance` over the mesh's boundary part (A_w its
-  measure, so the condition conducts what the part's contacts do; an imposed temperature
-  where the half-cell correction fails), the reservoirs at their temperatures; walls
-  without a conducting contact, and the free surface, adiabatic;
+  network's conductances. With ``compare.conductivity = "virtual"`` that K field is scaled,
+  axis by axis, by the DEM's own effective conductivity over the affine one, measured on
+  the frozen network (:func:`coupling.virtual.virtual_conductivity_field`): one ratio per
+  axis for the whole bed — the experiment measures a sample, not a coarse-graining cell —
+  applied to the kernel K of every element, whose spatial pattern it keeps;
+* the punch and the walls: Robin conditions over the mesh's boundary part, with
+  ``compare.boundary = "uniform"`` the coefficient of
+  :func:`coupling.homogenise.boundary_conductance` (A_w the part's measure, so the condition
+  conducts what the part's contacts do; an imposed temperature where the half-cell
+  correction fails), with ``"contacts"`` a coefficient field along the part where its
+  contacts sit (:func:`coupling.boundary_field.boundary_field`); the reservoirs at the DEM's
+  own schedules — the punch's ``punch.temperature_ramp`` included — on the DEM's clock;
+  walls without a conducting contact, and the free surface, adiabatic;
 * radiation, when the case has it on: the network's linearised radiative conductances at
   the freeze (:mod:`dem.radiation`) are added to the contact conductances before
   homogenising, so that they enter K and the punch's and walls' Robin coefficients;
@@ -26,34 +33,33 @@ answer:
   where the consistent capacity undershoots by tens of kelvin), or P2 with the consistent
   one (``compare.element_order = 2``).
 
-The FEM runs over the DEM's heating window with the same step and scheme (backward Euler
-or Crank–Nicolson). At every DEM heat output both fields are compared through the
-temperature rise θ = (T − T_0)/(T_punch − T_0), in two ways:
+The FEM runs over the DEM's heating window with the same step and scheme
+(:func:`coupling.pipeline.march`). At every DEM heat output both fields are compared through
+θ = (T − T_0)/(T_punch − T_0) (:func:`coupling.metrics.theta`), in two ways, each over the
+whole domain and over the heated zone (θ > 0.01 in either model):
 
-* **at the particle centres** (``per_time``, ``final``): the FEM sampled at each centre
-  against the particle's θ — relative L2 ‖θ_F − θ_D‖₂/‖θ_D‖₂, relative L∞ and mean |Δθ|.
-  This asks the continuum for the particle-by-particle field, force chains included,
-  which it cannot give where heat has reached only a few diameters;
+* **at the particle centres** (``per_time``, ``final``, ``heated``): the FEM sampled at each
+  centre against the particle's θ. This asks the continuum for the particle-by-particle
+  field, force chains included, which it cannot give where heat has reached only a few
+  diameters;
 * **on the mesh** (``coarse_grained``): the DEM θ coarse-grained onto the FEM nodes
   (:func:`coupling.homogenise.coarse_grain`, the same width as K and C) against the FEM
-  nodal θ, the L2 norms taken with the lumped nodal areas (volumes). This asks what a
-  continuum can be asked for.
+  nodal θ, the L2 norms taken with the mass matrix. This asks what a continuum can be asked
+  for.
 
-Also reported: θ histories at the DEM's probe particles, the punch's heat flow and the heat
-it delivered over the window in both models, both ledgers (final and per output), the
-penetration length of heat in mean particle diameters (the depth below the punch face at
-which θ on the axis falls to 0.1 at the end, DESIGN.md) beside √(K/h_a), radiation against
-convection at the punch temperature, and the verdict: each metric against the tolerance the
-case's ``[compare]`` section sets.
+Also reported, per output time and final: the scale-separation numbers (``regime``: ℓ/d of
+both models, √(K/h_a)/d, w/d, w/ℓ, the heated count, the contact Biot number), θ histories at
+the DEM's probe particles, the punch's heat flow and the heat it delivered in both models,
+both ledgers, radiation against convection at the punch temperature, and the verdict
+(:func:`coupling.verdict.verdict`: pass, fail, or outside the continuum's range).
 
-Written to the run directory: ``metrics.json`` and ``fem/final.vtu`` (the FEM mesh with the
-nodal ``temperature`` [K], ``theta``, ``dem_theta`` — the coarse-grained DEM — and
-``error`` = theta − dem_theta).
+Written to the run directory: ``metrics.json`` (:func:`coupling.metrics.write_metrics`) and
+``fem/final.vtu`` (the FEM mesh with the nodal ``temperature`` [K], ``theta``,
+``dem_theta`` — the coarse-grained DEM — and ``error`` = theta − dem_theta).
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,11 +74,20 @@ from coupling.homogenise import (
     homogenise,
     kernel_homogenise,
 )
-from dem.build import build_scene
+from coupling.metrics import (
+    centre_errors,
+    contact_biot,
+    nodal_errors,
+    penetration_length,
+    regime_numbers,
+    theta,
+    units_table,
+    write_metrics,
+)
+from coupling.pipeline import DemRun, march, run_dem
+from coupling.verdict import verdict
 from dem.errors import InputError, RunError
-from dem.progress import Progress
 from dem.rundir import RunDirectory
-from dem.simulation import Simulation
 
 __all__ = [
     "ComparisonResult",
@@ -147,29 +162,47 @@ def compare(
     dem = dem if dem is not None else run_dem(case, run_dir)
     simulation, frozen = dem.simulation, dem.frozen
     timings: dict[str, float] = dict(dem.timings)
-    state = frozen["scene"]
+    state = frozen.scene
     diameter = 2.0 * float(state.bodies.radius.mean())
     mesh_size = mesh_size or 2.0 * diameter
     width = width or 4.0 * diameter
 
     started = time.perf_counter()
-    problem, fields, boundaries = _continuum_model(
-        case, state, frozen["conductance"], simulation.heat.air_conductance, mesh_size, width, order
-    )
+    model = _continuum_model(case, simulation, frozen, mesh_size, width, order)
+    problem = model["problem"]
     info(
         "FEM: P%d, %d elements, %d nodes (element size %.3g m), coarse-graining width %.3g m; "
-        "boundaries: %s",
-        order, problem.mesh.t.shape[1], problem.n_dofs, mesh_size, width,
-        ", ".join(f"{name} {_describe(b)}" for name, b in boundaries.items()
+        "K %s%s; boundaries (%s): %s",
+        order, problem.mesh.t.shape[1], problem.n_dofs, mesh_size, width, settings.conductivity,
+        " (×" + ", ".join(f"{r:.3g}" for r in model["conductivity"]["ratio"]) + " per axis)"
+        if settings.conductivity == "virtual" else "",
+        settings.boundary,
+        ", ".join(f"{name} {_describe(b)}" for name, b in model["boundaries"].items()
                   if b["contacts"] > 0) or "none conduct",
     )  # fmt: skip
     timings["fem_setup"] = time.perf_counter() - started
     started = time.perf_counter()
-    march = _march(case, simulation, frozen, state, problem, width)
+    cold, hot = case.particles.temperature, case.punch.temperature
+    positions = state.bodies.position
+    nodes = problem.basis.doflocs.T
+    capacity = state.bodies.heat_capacity
+    probe_names = list(simulation.heat.probes)
+    probe_points = positions[[simulation.heat.probes[name] for name in probe_names]]
+    marched = march(
+        problem, simulation,
+        initial=frozen.temperature[cKDTree(positions).query(nodes)[1]],
+        centres=positions, cold=cold, hot=hot,
+        coarse=lambda values: coarse_grain(positions, values, capacity, nodes, width),
+        probe_points=probe_points if probe_names else None,
+    )  # fmt: skip
     timings["fem_march"] = time.perf_counter() - started
 
-    metrics = _assemble_metrics(case, simulation, state, problem, fields, march, diameter)
-    metrics["boundaries"] = boundaries
+    metrics = _assemble_metrics(case, simulation, frozen, model, marched, diameter, width)
+    metrics["probes"]["names"] = probe_names
+    metrics["probes"]["particles"] = [int(simulation.heat.probes[n]) for n in probe_names]
+    metrics["probes"]["positions"] = probe_points.tolist()
+    metrics["boundaries"] = model["boundaries"]
+    metrics["conductivity"] = model["conductivity"]
     metrics["parameters"] = {
         "mesh_size": mesh_size,
         "width": width,
@@ -179,69 +212,33 @@ def compare(
         "dt": case.heat.dt,
         "integrator": case.heat.integrator,
         "seed": case.case.seed,
+        "conductivity": settings.conductivity,
+        "boundary": settings.boundary,
     }
     metrics["verdict"] = verdict(metrics, case)
     metrics["timings"] = timings
+    metrics["units"] = units_table(case.dim)
+    metrics["run_id"] = getattr(run_dir, "run_id", None)
     result = ComparisonResult(
-        np.array(march["times"]), march["dem_theta"], march["fem_theta"], metrics, timings,
-        problem.basis.doflocs.T.copy(), march["fem_nodal"], march["dem_nodal"],
+        marched.times, marched.dem_theta, marched.fem_theta, metrics, timings,
+        nodes.copy(), marched.fem_nodal, marched.dem_nodal,
     )  # fmt: skip
     if run_dir is not None:
-        _write(run_dir, case, problem, march, metrics)
+        _write(run_dir, problem, marched, metrics)
     return result
 
 
-# ------------------------------------------------------------------ the two models
-@dataclass
-class DemRun:
-    """A finished DEM run: the simulation (its heat outputs, its heat model), the state at
-    the freeze (``frozen``: ``scene``, ``temperature`` [K], ``conductance`` [W/K]) and the
-    wall times of its phases [s]."""
-
-    simulation: Simulation
-    frozen: dict
-    timings: dict
-
-
-def run_dem(case: Case, run_dir: RunDirectory | None = None) -> DemRun:
-    """The DEM run, keeping the state at the freeze (the continuum model's source)."""
-    timings: dict[str, float] = {}
-    started = time.perf_counter()
-    scene = build_scene(case)
-    simulation = Simulation(case, scene, run_dir)
-    if simulation.heat is None:
-        raise RuntimeError("heat.enabled = false: there is no temperature field to compare")
-    frozen: dict = {}
-    original_freeze = simulation.heat.freeze
-
-    def capture(normal_force):
-        network = original_freeze(normal_force)
-        frozen["temperature"] = scene.bodies.temperature.copy()
-        # Radiation, when on, is part of the network the continuum is derived from: its
-        # linearised conductances (at the temperatures of the freeze) add to the rows'.
-        frozen["conductance"] = network.conductance + network.radiation
-        frozen["scene"] = simulation._snapshot()
-        return network
-
-    simulation.heat.freeze = capture
-    simulation.run()
-    timings["dem"] = time.perf_counter() - started
-    for phase in simulation.phases:
-        timings[f"dem_{phase.name.split()[0]}"] = phase.wall_time
-    if "scene" not in frozen:
-        raise RunError(
-            "the DEM run never froze its mechanics (heat.freeze = false, or the bed not at "
-            "rest within run.duration): the comparison window starts at the freeze"
-        )
-    return DemRun(simulation, frozen, timings)
-
-
-def _continuum_model(case, state, conductance, air_conductance, mesh_size, width, order):
-    """The FEM heat problem derived from the frozen DEM state (module docstring)."""
+# ------------------------------------------------------------------ the continuum
+def _continuum_model(case, simulation, frozen, mesh_size, width, order) -> dict:
+    """The FEM heat problem derived from the frozen DEM state (module docstring): a dict
+    with ``problem``, ``grid`` (the cell fields, for √(K/h_a)), ``boundaries`` (per part:
+    coefficient, perfect, contacts) and ``conductivity`` (mode and, when virtual, the ratio)."""
     # The FEM stack (gmsh, scikit-fem) is imported when a comparison runs, not with coupling.
-    from fem_reference import HeatProblem, ImposedTemperature, Robin, punch_geometry
+    from fem_reference import HeatProblem, punch_geometry
     from fem_reference.output import locate
 
+    state, conductance = frozen.scene, frozen.conductance
+    air_conductance = simulation.heat.air_conductance
     grid = homogenise(state, conductance, air_conductance, width)
     try:
         mesh = punch_geometry(case, state, mesh_size=mesh_size).mesh
@@ -258,29 +255,78 @@ def _continuum_model(case, state, conductance, air_conductance, mesh_size, width
         state, conductance, air_conductance, centroids, lambda x: locate(mesh, x) >= 0, width
     )
     conductivity, capacity, air = _filled(fields, centroids)
-    normal = float(np.mean(conductivity[:, -1, -1]))
-    conditions, boundaries = {}, {}
-    for name in ("punch", *state.walls.names):
-        if name not in mesh.boundaries:
-            continue
-        robin = boundary_conductance(state, conductance, name, normal, _measure(mesh, name))
-        reservoir = case.punch.temperature if name == "punch" else case.box.temperature
-        boundaries[name] = {
-            "coefficient": robin.coefficient,
-            "perfect": robin.perfect,
-            "contacts": robin.contact_sum,
-        }
-        if robin.contact_sum == 0.0:
-            continue  # no contact conducts: adiabatic
-        conditions[name] = (
-            ImposedTemperature(reservoir) if robin.perfect else Robin(robin.coefficient, reservoir)
-        )
+    described = {"mode": case.compare.conductivity}
+    if case.compare.conductivity == "virtual":
+        from coupling.virtual import virtual_conductivity_field
+
+        scaled = virtual_conductivity_field(state, conductance, conductivity)
+        conductivity = scaled.conductivity
+        described |= scaled.summary()
+    conditions, boundaries = _boundaries(
+        case, simulation, state, conductance, mesh, conductivity, width
+    )
     problem = HeatProblem(
         mesh, conductivity, capacity=capacity, convection=air,
         air_temperature=case.air.temperature, boundary_conditions=conditions, order=order,
         lumped_capacity=order == 1,
     )  # fmt: skip
-    return problem, grid, boundaries
+    return {"problem": problem, "grid": grid, "boundaries": boundaries, "conductivity": described}
+
+
+def _reservoir(simulation, name: str):
+    """The reservoir temperature of a boundary part [K]: the DEM's own schedule, as the FEM's
+    f(x, t) of the DEM's heat clock t while it ramps (the same at every point x), else its
+    constant value."""
+    stepper = simulation.heat.stepper
+    if name == "punch":
+        schedule = stepper.punch_schedule
+    else:
+        schedule = stepper.wall_schedules[simulation.scene.walls.names.index(name)]
+    if schedule.ramp_time <= 0:
+        return float(schedule.final)
+    return _OnTheClock(schedule)
+
+
+class _OnTheClock:
+    """A DEM reservoir schedule T(t) as the FEM boundary's f(x, t) [K]."""
+
+    def __init__(self, schedule) -> None:
+        self.schedule = schedule
+
+    def __call__(self, x, t):
+        return self.schedule(t)
+
+
+def _boundaries(case, simulation, state, conductance, mesh, conductivity, width):
+    """The punch's and walls' conditions: (conditions, metrics per part). ``conductivity``
+    (n_elements, d, d) is the continuum's K, whose normal component the half-cell correction
+    takes: the mean vertical K_zz for the uniform coefficients (as they always had), n·K̄·n
+    with each facet's normal for the field as the contacts sit."""
+    from coupling.boundary_field import boundary_field
+    from fem_reference import ImposedTemperature, Robin
+
+    contacts = case.compare.boundary == "contacts"
+    normal = float(np.mean(conductivity[:, -1, -1]))
+    conditions, boundaries = {}, {}
+    for name in ("punch", *state.walls.names):
+        if name not in mesh.boundaries:
+            continue
+        reservoir = _reservoir(simulation, name)
+        if contacts:
+            coefficient = boundary_field(state, conductance, name, mesh, conductivity, width)
+            contact_sum, perfect = coefficient.contact_sum, coefficient.perfect
+            boundaries[name] = {**coefficient.summary(), "kind": "contacts"}
+        else:
+            robin = boundary_conductance(state, conductance, name, normal, _measure(mesh, name))
+            coefficient, contact_sum, perfect = robin.coefficient, robin.contact_sum, robin.perfect
+            boundaries[name] = {"kind": "uniform", "coefficient": coefficient, "perfect": perfect,
+                                "contacts": contact_sum}  # fmt: skip
+        if contact_sum == 0.0:
+            continue  # no contact conducts: adiabatic
+        conditions[name] = (
+            ImposedTemperature(reservoir) if perfect else Robin(coefficient, reservoir)
+        )
+    return conditions, boundaries
 
 
 def _measure(mesh, name: str) -> float:
@@ -301,93 +347,52 @@ def _filled(fields, centroids: np.ndarray):
         nearest = np.flatnonzero(~empty)[cKDTree(centroids[~empty]).query(centroids[empty])[1]]
         conductivity, capacity, air = conductivity.copy(), capacity.copy(), air.copy()
         conductivity[empty], capacity[empty], air[empty] = (
-            conductivity[nearest], capacity[nearest], air[nearest]
+            conductivity[nearest],
+            capacity[nearest],
+            air[nearest],
         )
     return conductivity, capacity, air
 
 
-def _march(case, simulation, frozen, state, problem, width) -> dict:
-    """The FEM over the DEM's heating window, both fields recorded at each DEM output."""
-    from fem_reference import Probes, TransientSolver
-
-    nodes = problem.basis.doflocs.T
-    positions = state.bodies.position
-    nearest = cKDTree(positions).query(nodes)[1]
-    theta_scheme = 0.5 if case.heat.integrator == "crank_nicolson" else 1.0
-    solver = TransientSolver(problem, case.heat.dt, theta=theta_scheme,
-                             initial=frozen["temperature"][nearest],
-                             startup_steps=2 if theta_scheme == 0.5 else 0)  # fmt: skip
-    centres = Probes(problem, positions, allow_outside=True)
-    probe_names = list(simulation.heat.probes)
-    probe_points = positions[[simulation.heat.probes[name] for name in probe_names]]
-    probes = Probes(problem, probe_points, allow_outside=True) if probe_names else None
-    outputs = simulation.heat_outputs
-    start_time = outputs[0]["time"]
-    t0 = case.particles.temperature
-    span = case.punch.temperature - t0
-    capacity = state.bodies.heat_capacity
-    record: dict = {key: [] for key in (
-        "times", "dem_theta", "fem_theta", "fem_nodal", "dem_nodal", "fem_probes", "fem_flow",
-        "fem_stored", "fem_residual", "fem_terms")}  # fmt: skip
-    window = outputs[-1]["time"] - start_time
-    with Progress("FEM", window, "s") as progress:
-        for row in outputs:
-            target = row["time"] - start_time
-            while solver.time < target - 1e-9:
-                solver.step()
-                progress.update(solver.time)
-            dem = (row["temperature"] - t0) / span
-            fem_nodal = (solver.temperature - t0) / span
-            record["times"].append(target)
-            record["dem_theta"].append(dem)
-            record["fem_theta"].append((centres(solver.temperature) - t0) / span)
-            record["fem_nodal"].append(fem_nodal)
-            record["dem_nodal"].append(coarse_grain(positions, dem, capacity, nodes, width))
-            if probes is not None:
-                record["fem_probes"].append((probes(solver.temperature) - t0) / span)
-            record["fem_flow"].append(float(solver.rates.get("punch", np.nan)) if solver.rates else np.nan)
-            record["fem_stored"].append(solver.ledger.stored)
-            record["fem_residual"].append(solver.ledger.residual)
-            record["fem_terms"].append({k: float(v) for k, v in solver.ledger.terms.items()})
-    for key in ("dem_theta", "fem_theta", "fem_nodal", "dem_nodal"):
-        record[key] = np.array(record[key])
-    record.update(solver=solver, outputs=outputs, probe_names=probe_names,
-                  probe_points=probe_points, span=span, t0=t0)  # fmt: skip
-    return record
-
-
 # ------------------------------------------------------------------ metrics
-def _assemble_metrics(case, simulation, state, problem, fields, march, diameter) -> dict:
-    times, outputs = march["times"], march["outputs"]
-    metrics = _metrics(march["dem_theta"], march["fem_theta"], times)
-    metrics["coarse_grained"] = _nodal_metrics(
-        march["dem_nodal"], march["fem_nodal"], _unit_mass(problem), times
+def _assemble_metrics(case, simulation, frozen, model, marched, diameter, width) -> dict:
+    """Every number of the comparison except the verdict (module docstring)."""
+    state, problem, grid = frozen.scene, model["problem"], model["grid"]
+    times, outputs = marched.times, simulation.heat_outputs
+    cold, hot = case.particles.temperature, case.punch.temperature
+    metrics = centre_errors(marched.dem_theta, marched.fem_theta, times)
+    metrics["coarse_grained"] = nodal_errors(
+        marched.dem_nodal, marched.fem_nodal, _unit_mass(problem), times
     )
     metrics["times"] = list(times)
-    names = march["probe_names"]
+    names = list(simulation.heat.probes)
     metrics["probes"] = {
-        "names": names,
-        "particles": [int(simulation.heat.probes[n]) for n in names],
-        "positions": march["probe_points"].tolist(),
-        "dem_theta": [[(row[f"T_{n}"] - march["t0"]) / march["span"] for n in names] for row in outputs],
-        "fem_theta": [list(map(float, values)) for values in march["fem_probes"]],
-    }  # fmt: skip
+        "dem_theta": [[float(theta(row[f"T_{n}"], cold, hot)) for n in names] for row in outputs],
+        "fem_theta": [] if marched.fem_probes is None else marched.fem_probes.tolist(),
+    }
+    fem_flow = [rates.get("punch") for rates in marched.fem_rates]
     metrics["punch_heat_flow"] = {
         "dem": [row["punch_heat_flow"] for row in outputs],
-        "fem": march["fem_flow"],
+        "fem": fem_flow,
     }
-    dem_heat = outputs[-1]["reservoir_punch"] - outputs[0]["reservoir_punch"]
-    if case.heat.radiation:
-        # What the reservoirs radiated into the bed: the punch's, and the walls' (at the
-        # bed's initial temperature, a small negative share).
-        dem_heat += outputs[-1]["radiated"] - outputs[0]["radiated"]
-    fem_heat = march["fem_terms"][-1].get("punch", 0.0)
-    metrics["punch_heat"] = {
-        "dem": dem_heat,
-        "fem": fem_heat,
-        "relative_difference": abs(fem_heat - dem_heat) / abs(dem_heat) if dem_heat else None,
-    }
-    solver = march["solver"]
+
+    def delivered(k: int) -> float:
+        heat = outputs[k]["reservoir_punch"] - outputs[0]["reservoir_punch"]
+        if case.heat.radiation:
+            # What the reservoirs radiated into the bed: the punch's, and the walls' (at the
+            # bed's initial temperature, a small negative share).
+            heat += outputs[k]["radiated"] - outputs[0]["radiated"]
+        return heat
+
+    per_time = []
+    for k, t in enumerate(times):
+        dem_heat, fem_heat = delivered(k), marched.fem_terms[k].get("punch", 0.0)
+        per_time.append({"time": float(t), "dem": dem_heat, "fem": fem_heat,
+                         "relative_difference": abs(fem_heat - dem_heat) / abs(dem_heat)
+                         if dem_heat else None})  # fmt: skip
+    metrics["punch_heat"] = {**{k: v for k, v in per_time[-1].items() if k != "time"},
+                             "per_time": per_time}  # fmt: skip
+    solver = marched.solver
     reservoirs = [k for k in outputs[-1] if k.startswith("reservoir_")]
     metrics["ledgers"] = {
         "dem": {k: outputs[-1][k] for k in (*_DEM_LEDGER, *reservoirs)},
@@ -398,21 +403,28 @@ def _assemble_metrics(case, simulation, state, problem, fields, march, diameter)
     metrics["ledger_history"] = {
         "dem": {k: [row[k] for row in outputs] for k in (*_DEM_LEDGER, *reservoirs)},
         "fem": {
-            "stored": march["fem_stored"],
-            "residual": march["fem_residual"],
-            "terms": {k: [terms.get(k, 0.0) for terms in march["fem_terms"]]
-                      for k in march["fem_terms"][-1]},
+            "stored": marched.fem_stored,
+            "residual": marched.fem_residual,
+            "terms": {k: [terms.get(k, 0.0) for terms in marched.fem_terms]
+                      for k in marched.fem_terms[-1]},
         },
     }  # fmt: skip
-    occupied = fields.particles > 0
-    k_mean = float(np.mean(fields.conductivity[occupied][:, 0, 0]))
-    h_mean = float(np.mean(fields.air_exchange[occupied]))
+    occupied = grid.particles > 0
+    k_mean = float(np.mean(grid.conductivity[occupied][:, 0, 0]))
+    if case.compare.conductivity == "virtual":
+        k_mean *= model["conductivity"]["ratio"][0]  # K_xx, as the grid's estimate takes
+    h_mean = float(np.mean(grid.air_exchange[occupied]))
+    # h_a = 0 (no convection): √(K/h_a) is infinite, written as None.
+    estimate = float(np.sqrt(k_mean / h_mean) / diameter) if h_mean > 0 else None
+    metrics["regime"] = regime_numbers(
+        state, marched.dem_theta, marched.fem_theta, times, diameter, width, estimate,
+        contact_biot(state, frozen.contact),
+    )  # fmt: skip
+    final = metrics["regime"]["final"]
     metrics["penetration"] = {
-        "dem_diameters": penetration_length(state, march["dem_theta"][-1], diameter),
-        "fem_diameters": penetration_length(state, march["fem_theta"][-1], diameter),
-        "continuum_estimate_diameters": float(np.sqrt(k_mean / h_mean) / diameter)
-        if h_mean > 0
-        else None,
+        "dem_diameters": final["penetration_dem_diameters"],
+        "fem_diameters": final["penetration_fem_diameters"],
+        "continuum_estimate_diameters": estimate,
         "mean_diameter": diameter,
     }
     punch_t, air_t = case.punch.temperature, case.air.temperature
@@ -422,43 +434,8 @@ def _assemble_metrics(case, simulation, state, problem, fields, march, diameter)
         np.mean(simulation.heat.air_conductance / (4 * np.pi * state.bodies.radius**2))
     )
     metrics["radiation_over_convection"] = h_radiation / h_convection if h_convection > 0 else None
+    metrics["radiation"] = bool(case.heat.radiation)
     return metrics
-
-
-def _metrics(dem: np.ndarray, fem: np.ndarray, times: list[float]) -> dict:
-    """Relative L2, relative L∞ and mean absolute error of θ at the particle centres, at
-    each output time (centres outside the mesh, rare, are left out)."""
-    inside = np.isfinite(fem).all(axis=0)
-    rows = [_errors(t, dem[k, inside], fem[k, inside]) for k, t in enumerate(times)]
-    return {"per_time": rows, "final": rows[-1], "particles_compared": int(inside.sum())}
-
-
-def _nodal_metrics(dem: np.ndarray, fem: np.ndarray, mass, times) -> dict:
-    """The same on the mesh: L2 norms of the finite-element functions, ‖e‖² = eᵀ M e with
-    M = ∫ φ_i φ_j; the mean |Δθ| weighted by the nodes' shares Σ_j |M_ij| of the area."""
-    share = np.asarray(abs(mass).sum(axis=1)).ravel()
-    rows = []
-    for k, t in enumerate(times):
-        d, e = dem[k], fem[k] - dem[k]
-        norm = float(np.sqrt(d @ (mass @ d)))
-        rows.append({
-            "time": float(t),
-            "relative_l2": float(np.sqrt(max(e @ (mass @ e), 0.0)) / norm) if norm > 0 else None,
-            "relative_linf": float(np.abs(e).max() / np.abs(d).max()) if norm > 0 else None,
-            "mean_absolute": float(share @ np.abs(e) / share.sum()),
-        })  # fmt: skip
-    return {"per_time": rows, "final": rows[-1]}
-
-
-def _errors(t: float, dem: np.ndarray, fem: np.ndarray) -> dict:
-    norm = float(np.linalg.norm(dem))
-    difference = fem - dem
-    return {
-        "time": float(t),
-        "relative_l2": float(np.linalg.norm(difference) / norm) if norm > 0 else None,
-        "relative_linf": float(np.abs(difference).max() / np.abs(dem).max()) if norm > 0 else None,
-        "mean_absolute": float(np.abs(difference).mean()),
-    }
 
 
 def _unit_mass(problem):
@@ -472,84 +449,21 @@ def _unit_mass(problem):
     return mass.assemble(problem.basis).tocsr()
 
 
-#: The verdict's checks: (name, where in the metrics, case tolerance key, what it says).
-_CHECKS = (
-    ("coarse-grained relative L2", ("coarse_grained", "final", "relative_l2"), "relative_l2",
-     "‖θ_FEM − θ_DEM‖₂/‖θ_DEM‖₂ on the mesh at the end, DEM coarse-grained"),
-    ("coarse-grained relative L∞", ("coarse_grained", "final", "relative_linf"), "relative_linf",
-     "max |θ_FEM − θ_DEM| / max |θ_DEM| on the mesh at the end, DEM coarse-grained"),
-    ("mean |Δθ| at the centres", ("final", "mean_absolute"), "mean_absolute",
-     "mean over the particles of |θ_FEM − θ_DEM| at the end"),
-    ("punch heat", ("punch_heat", "relative_difference"), "punch_heat",
-     "|Q_FEM − Q_DEM| / Q_DEM, heat delivered by the punch over the window"),
-)  # fmt: skip
-
-
-def verdict(metrics: dict, case: Case) -> dict:
-    """Each metric of :data:`_CHECKS` against the tolerance of the case's ``[compare]``
-    section: ``{"passed": all passed, "checks": [{name, value, tolerance, passed, meaning}]}``.
-    A metric that could not be computed (None: no heat reached anything) fails."""
-    from coupling.regression import metric_value
-
-    checks = []
-    for name, path, key, meaning in _CHECKS:
-        value = metric_value(metrics, ".".join(path))
-        tolerance = getattr(case.compare, key)
-        passed = value is not None and value <= tolerance
-        checks.append({"name": name, "metric": ".".join(path), "value": value,
-                       "tolerance": tolerance, "key": f"compare.{key}", "passed": bool(passed),
-                       "meaning": meaning})  # fmt: skip
-    return {"passed": all(c["passed"] for c in checks), "checks": checks}
-
-
-def penetration_length(scene, theta: np.ndarray, diameter: float) -> float | None:
-    """Depth below the punch face, in mean diameters, at which θ on the axis falls to 0.1:
-    the particles within one diameter of the punch's axis, in order of depth, the first
-    whose θ is below 0.1 (None if none is)."""
-    punch = scene.punch
-    radial = np.linalg.norm(scene.bodies.position[:, :-1] - punch.centre[:-1], axis=1)
-    axis = np.flatnonzero(radial < diameter)
-    depth = punch.face_height - scene.bodies.position[axis, -1]
-    order = np.argsort(depth)
-    below = np.flatnonzero(theta[axis][order] < 0.1)
-    if below.size == 0:
-        return None
-    return float(depth[order][below[0]] / diameter)
-
-
-# ------------------------------------------------------------------ helpers and output
+# ------------------------------------------------------------------ output
 def _describe(boundary: dict) -> str:
-    return "imposed T" if boundary["perfect"] else f"h = {boundary['coefficient']:.3g}"
+    if boundary["perfect"]:
+        return "imposed T"
+    mean = " mean" if boundary.get("kind") == "contacts" else ""
+    return f"h{mean} = {boundary['coefficient']:.3g}"
 
 
-def _write(run_dir: RunDirectory, case: Case, problem, march: dict, metrics: dict) -> None:
+def _write(run_dir: RunDirectory, problem, marched, metrics: dict) -> None:
     from fem_reference import write_vtu
 
     path = Path(run_dir.path)
-    theta, dem = march["fem_nodal"][-1], march["dem_nodal"][-1]
+    fem, dem = marched.fem_nodal[-1], marched.dem_nodal[-1]
     write_vtu(path / "fem" / "final.vtu", problem, {
-        "temperature": march["solver"].temperature, "theta": theta, "dem_theta": dem,
-        "error": theta - dem,
+        "temperature": marched.solver.temperature, "theta": fem, "dem_theta": dem,
+        "error": fem - dem,
     })  # fmt: skip
     write_metrics(path / "metrics.json", metrics)
-
-
-def write_metrics(path: Path, metrics: dict) -> None:
-    """``metrics.json``: plain JSON (see :func:`_plain`)."""
-    Path(path).write_text(json.dumps(_plain(metrics), indent=2, allow_nan=False) + "\n")
-
-
-def _plain(value):
-    """The metrics as plain JSON: numpy scalars and arrays converted, NaN and ±inf as null
-    (an infinite boundary coefficient is the perfect-conductor fallback, flagged beside)."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if np.isfinite(value) else None
-    return value

@@ -9,11 +9,20 @@ convection, is a finite-difference scheme of the continuum
 
 so the DEM temperatures at the centres differ from the continuum's by O(d²) (plus the FEM's
 own error, made negligible here: P2 on h = L/128 along the flow unless the case sets ``compare.mesh_size``).
-:func:`compare_lattice` runs the DEM heat-only run of the case (:class:`dem.simulation.Simulation`),
-derives K and C from its frozen state with :func:`coupling.homogenise.homogenise`, runs the
-FEM of the slab with both ends imposed, and compares θ = (T − T_cold)/(T_hot − T_cold) at the
-particle centres at every DEM heat output, with the metrics of
-:func:`coupling.compare._metrics` (relative L2, relative L∞, mean absolute).
+:func:`compare_lattice` runs the DEM heat-only run of the case
+(:func:`coupling.pipeline.run_dem`), derives K and C from its frozen network with
+:func:`coupling.homogenise.homogenise`, runs the FEM of the slab with both ends imposed
+(:func:`coupling.pipeline.march`, the march every comparison shares), and compares
+θ = (T − T_cold)/(T_hot − T_cold) at the particle centres at every DEM heat output
+(:func:`coupling.metrics.centre_errors`: relative L2, relative L∞, mean absolute).
+
+**The verdict** (:func:`coupling.verdict.verdict`) needs the convergence the lattice is
+there to show: the same case is also compared at coarser lattices — the columns halved, then
+halved again, each at least :data:`MIN_COLUMNS` — with K and C held fixed (``[lattice]``),
+and the fitted orders of the relative L2 and of the largest |Δθ| over those levels
+(``lattice.order``) are checked against ``compare.min_order``, beside the largest |Δθ|
+against ``compare.max_absolute`` and the case's relative L2, L∞ and mean |Δθ| tolerances.
+A lattice has no regime to report: the whole slab heats.
 
 **K and C from the DEM state.** The homogenisation cells are two column pitches wide
 (2d for the square and simple cubic lattices, 2a = √3·d for the triangular one, see
@@ -35,25 +44,32 @@ which :func:`coupling.homogenise.boundary_conductance` gives 1/h_w = 0.
 
 from __future__ import annotations
 
-import json
+import copy
+import dataclasses
 import time
 from pathlib import Path
 
 import numpy as np
 
-from cases.loader import Case
-from coupling.compare import ComparisonResult, _metrics
+from cases.loader import Case, parse_case
+from cases.schema import SECTIONS
+from coupling.compare import ComparisonResult
 from coupling.homogenise import boundary_conductance, homogenise
-from dem.build import build_scene
+from coupling.metrics import centre_errors, fitted_order, units_table, write_metrics
+from coupling.pipeline import march, run_dem
+from coupling.verdict import verdict
 from dem.errors import InputError
 from dem.packing import LatticeGeometry, lattice_geometry
 from dem.rundir import RunDirectory
-from dem.simulation import Simulation
 
-__all__ = ["compare_lattice", "lattice_continuum", "lattice_width"]
+__all__ = ["MIN_COLUMNS", "compare_lattice", "lattice_continuum", "lattice_width", "refined"]
 
 #: FEM elements along the slab when the case leaves ``compare.mesh_size`` at 0.
 ELEMENTS_ALONG = 128
+#: The coarsest lattice of the order fit (``lattice_continuum`` needs an interior cell).
+MIN_COLUMNS = 4
+#: Refinement levels of the order fit, the case's own the finest.
+ORDER_LEVELS = 3
 
 
 def lattice_width(geometry: LatticeGeometry) -> float:
@@ -107,23 +123,70 @@ def lattice_continuum(scene, conductance: np.ndarray, geometry: LatticeGeometry)
     }
 
 
-def compare_lattice(case: Case, run_dir: RunDirectory | None = None) -> ComparisonResult:
-    """Run the DEM and the FEM of a lattice case and compare them (module docstring).
+def refined(case: Case, columns: int) -> Case:
+    """The same lattice case with ``lattice.columns = columns``: its resolved tables with the
+    keys derived from the lattice (particle count and radii, H and H_w, the lengths
+    proportional to R) dropped so that the loader derives them again, K and C kept."""
+    tables = copy.deepcopy(case.resolved)
+    tables["lattice"]["columns"] = int(columns)
+    for section, (spec, _, _) in SECTIONS.items():
+        for f in dataclasses.fields(spec):
+            if f.metadata.get("derived") and section in tables:
+                tables[section].pop(f.name, None)
+    tables["heat"].pop("constant_conductance", None)  # set by lattice.conductivity
+    import tomli_w
+
+    return parse_case(tomli_w.dumps(tables), source=case.source, name=case.case.name)
+
+
+def compare_lattice(
+    case: Case, run_dir: RunDirectory | None = None, *, order_levels: int = ORDER_LEVELS
+) -> ComparisonResult:
+    """Run the DEM and the FEM of a lattice case, compare them, and give the verdict
+    (module docstring).
 
     Parameters
     ----------
     case : a case with ``particles.initial = "lattice"``, heat on, no punch
     run_dir : where the DEM writes, and ``metrics.json`` (None: nothing written)
+    order_levels : lattices in the order fit, the case's own the finest (1: no fit, the
+        order checks then fail as not computable)
 
     Raises
     ------
     InputError
         a case that is not a lattice case, or has no hot wall.
     """
-    import skfem
+    _check_lattice_case(case)
+    run = _lattice_run(case, run_dir)
+    levels = [case.lattice.columns]
+    errors = [(run["metrics"]["final"]["relative_l2"], run["metrics"]["max_absolute"])]
+    started = time.perf_counter()
+    columns = case.lattice.columns // 2
+    while len(levels) < order_levels and columns >= MIN_COLUMNS:
+        coarse = _lattice_run(refined(case, columns), None)["metrics"]
+        levels.insert(0, columns)
+        errors.insert(0, (coarse["final"]["relative_l2"], coarse["max_absolute"]))
+        columns //= 2
+    metrics = run["metrics"]
+    metrics["timings"]["order_levels"] = time.perf_counter() - started
+    l2, largest = zip(*errors, strict=True) if errors else ((), ())
+    metrics["lattice"]["levels"] = {"columns": levels, "relative_l2": list(l2),
+                                    "max_absolute": list(largest)}  # fmt: skip
+    metrics["lattice"]["order"] = {
+        "relative_l2": fitted_order(levels, l2),
+        "max_absolute": fitted_order(levels, largest),
+    }
+    metrics["verdict"] = verdict(metrics, case)
+    metrics["units"] = units_table(case.dim)
+    metrics["run_id"] = getattr(run_dir, "run_id", None)
+    if run_dir is not None:
+        write_metrics(Path(run_dir.path) / "metrics.json", metrics)
+    return ComparisonResult(run["times"], run["dem_theta"], run["fem_theta"], metrics,
+                            metrics["timings"])  # fmt: skip
 
-    from fem_reference import HeatProblem, ImposedTemperature, Probes, TransientSolver
 
+def _check_lattice_case(case: Case) -> None:
     if case.particles.initial != "lattice" or case.punch is not None or not case.heat.enabled:
         raise InputError(
             "particles.initial", case.particles.initial,
@@ -139,36 +202,29 @@ def compare_lattice(case: Case, run_dir: RunDirectory | None = None) -> Comparis
             f"a lattice comparison (the slab's solution along x) needs {', '.join(sorted(sides))}"
             " adiabatic and left, right conducting",
         )  # fmt: skip
-    timings: dict[str, float] = {}
+
+
+def _lattice_run(case: Case, run_dir: RunDirectory | None) -> dict:
+    """One lattice: the DEM, the continuum of its frozen network, the FEM, the metrics."""
+    import skfem
+
+    from fem_reference import HeatProblem, ImposedTemperature
+
+    dem = run_dem(case, run_dir)
+    simulation, frozen = dem.simulation, dem.frozen
+    timings = dict(dem.timings)
     started = time.perf_counter()
-    scene = build_scene(case)
-    simulation = Simulation(case, scene, run_dir)
-    frozen: dict = {}
-    original_freeze = simulation.heat.freeze
-
-    def capture(normal_force):  # the network the continuum is derived from
-        network = original_freeze(normal_force)
-        frozen["conductance"] = network.conductance.copy()
-        return network
-
-    simulation.heat.freeze = capture
-    simulation.run()
-    timings["dem"] = time.perf_counter() - started
-    if "conductance" not in frozen:
-        raise RuntimeError("the DEM run never froze its network: nothing to compare from")
-
-    started = time.perf_counter()
+    scene = frozen.scene
     lattice = case.lattice
     geometry = lattice_geometry(lattice.kind, lattice.columns, lattice.rows, scene.box)
-    continuum = lattice_continuum(scene, frozen["conductance"], geometry)
+    continuum = lattice_continuum(scene, frozen.conductance, geometry)
     boundaries = {}
     for name in ("left", "right"):
-        robin = boundary_conductance(scene, frozen["conductance"], name, continuum["conductivity"])
-        boundaries[name] = {"perfect": robin.perfect, "coefficient": robin.coefficient,
-                            "contacts": robin.contact_sum}  # fmt: skip
+        robin = boundary_conductance(scene, frozen.conductance, name, continuum["conductivity"])
+        boundaries[name] = {"kind": "uniform", "perfect": robin.perfect,
+                            "coefficient": robin.coefficient, "contacts": robin.contact_sum}  # fmt: skip
 
-    box = scene.box
-    length = float(box[0])
+    length = float(scene.box[0])
     mesh_size = case.compare.mesh_size or length / ELEMENTS_ALONG
     along = np.linspace(0.0, length, max(2, int(np.ceil(length / mesh_size))) + 1)
     # The slab's walls across the flow are adiabatic and K, C uniform: its solution is the
@@ -187,31 +243,16 @@ def compare_lattice(case: Case, run_dir: RunDirectory | None = None) -> Comparis
         mesh, continuum["conductivity"], capacity=continuum["capacity"],
         boundary_conditions=conditions, order=case.compare.element_order,
     )  # fmt: skip
-    crank_nicolson = case.heat.integrator == "crank_nicolson"
-    # The DEM's own scheme and start-up (backward-Euler steps before Crank–Nicolson), so both
-    # share the time discretisation.
-    startup = simulation.heat.stepper.parameters.startup_steps if crank_nicolson else 0
-    solver = TransientSolver(
-        problem, case.heat.dt, theta=0.5 if crank_nicolson else 1.0,
-        initial=case.particles.temperature, startup_steps=startup,
+    marched = march(
+        problem, simulation, initial=case.particles.temperature,
+        centres=scene.bodies.position[:, :1], cold=case.particles.temperature,
+        hot=case.box.hot_temperature,
     )  # fmt: skip
-    probes = Probes(problem, scene.bodies.position[:, :1])
-    cold = case.particles.temperature
-    span = case.box.hot_temperature - cold
-    outputs = simulation.heat_outputs
-    start_time = outputs[0]["time"]
-    times, dem_theta, fem_theta = [], [], []
-    for row in outputs:
-        target = row["time"] - start_time
-        while solver.time < target - 1e-9:
-            solver.step()
-        times.append(target)
-        dem_theta.append((row["temperature"] - cold) / span)
-        fem_theta.append((probes(solver.temperature) - cold) / span)
     timings["fem"] = time.perf_counter() - started
-    dem_theta, fem_theta = np.array(dem_theta), np.array(fem_theta)
+    times, dem_theta, fem_theta = marched.times, marched.dem_theta, marched.fem_theta
 
-    metrics = _metrics(dem_theta, fem_theta, times)
+    metrics = centre_errors(dem_theta, fem_theta, times)
+    metrics["times"] = list(times)
     metrics["max_absolute"] = float(np.abs(fem_theta[-1] - dem_theta[-1]).max())
     metrics["lattice"] = {
         "kind": lattice.kind,
@@ -231,10 +272,8 @@ def compare_lattice(case: Case, run_dir: RunDirectory | None = None) -> Comparis
         "element_order": case.compare.element_order,
         "width": continuum["width"],
         "elements": int(mesh.t.shape[1]),
+        "dt": case.heat.dt,
+        "integrator": case.heat.integrator,
     }
     metrics["timings"] = timings
-    if run_dir is not None:
-        (Path(run_dir.path) / "metrics.json").write_text(
-            json.dumps(metrics, indent=2, default=float) + "\n"
-        )
-    return ComparisonResult(np.array(times), dem_theta, fem_theta, metrics, timings)
+    return {"metrics": metrics, "times": times, "dem_theta": dem_theta, "fem_theta": fem_theta}

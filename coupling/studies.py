@@ -211,6 +211,7 @@ def packed_bed_point(settings: dict, case, out: Path) -> dict:
     from scipy.spatial import cKDTree
 
     from coupling.homogenise import virtual_conductivity
+    from coupling.pipeline import FrozenNetwork
     from coupling.sweep import quiet
     from dem.air import air_properties
     from dem.build import build_scene
@@ -227,22 +228,16 @@ def packed_bed_point(settings: dict, case, out: Path) -> dict:
     started = time.perf_counter()
     scene = build_scene(case)
     run_dir = quiet(RunDirectory(out, case, force=True))
+    frozen = FrozenNetwork()
     try:
-        simulation = Simulation(case, scene, run_dir)
-        frozen = {}
-        original = simulation.heat.freeze
-
-        def capture(normal_force):
-            frozen["force"] = np.array(normal_force, copy=True)
-            return original(normal_force)
-
-        simulation.heat.freeze = capture
+        simulation = Simulation(case, scene, run_dir, observers=[frozen])
         simulation.run()
     finally:
         run_dir.close()
-    if "force" not in frozen:
+    if not frozen.frozen:
         raise RuntimeError("the packing never froze: no contact forces to measure with")
-    force = frozen["force"]
+    force = frozen.normal_force
+    scene = frozen.scene  # the state the network froze in (the same as at the end here)
     bodies = scene.bodies
     diameter = 2.0 * float(bodies.radius.mean())
     top = float((bodies.position[:, 2] + bodies.radius).max())

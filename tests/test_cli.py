@@ -184,10 +184,34 @@ def test_ctrl_c_exits_130_with_a_consistent_directory_and_the_run_resumes(tmp_pa
     assert child.returncode == 130, err.decode()
     text = log.read_text()
     assert "interrupted at t =" in text and "--resume" in text
-    assert (out / "state" / "checkpoint.h5").exists() and (out / "state" / "interrupted.h5").exists()
+    assert (out / "state" / "checkpoint.h5").exists() and (
+        out / "state" / "interrupted.h5"
+    ).exists()
     resumed = subprocess.run(
         [demfem_script(), "run", str(out / "case.toml"), "--resume", str(out)],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr
     assert "heating (frozen)" in resumed.stdout  # the summary table of the finished run
+
+
+def test_version_option(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.startswith("demfem ")
+
+
+def test_compare_lattice_prints_a_passing_verdict_and_strict_exits_0(tmp_path, capsys):
+    # The one case where the continuum must match: the fitted order over the smoke's 8
+    # columns and their half, and max |Δθ|, against the case's tolerances (item 6).
+    out = tmp_path / "lattice"
+    assert main(["compare", "lattice_2d", "--smoke", "--strict", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "verdict: PASS" in printed and "fitted order, max |Δθ|" in printed
+    assert "no scale-separation threshold applies" in printed
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["verdict"]["outcome"] == "pass" and metrics["verdict"]["regime"] is None
+    assert metrics["lattice"]["levels"]["columns"] == [4, 8]
+    # θ differences fall as O(d²): the order checked is at least the tolerance, 1.7.
+    assert metrics["lattice"]["order"]["max_absolute"] >= 1.7

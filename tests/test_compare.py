@@ -1,21 +1,20 @@
-"""The DEM-against-FEM comparison of the punch case, end to end in smoke size, and the
-regression baseline it is checked against."""
+"""The DEM-against-FEM comparison of the punch case, end to end in smoke size; the FEM's
+punch reservoir on the DEM's schedule (a ramp). The baseline checks: tests/test_regression.py;
+the verdict: tests/test_verdict.py."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
+from types import SimpleNamespace
 
 import meshio
 import numpy as np
 import pytest
 
 from cases import CASES_DIR
-from coupling.cli import EXIT_REGRESSION, main
-from dem.errors import EXIT_INPUT_ERROR
+from coupling.verdict import verdict
 
 FLAGSHIP = CASES_DIR / "punch_2d.toml"
-BASELINE = Path(__file__).parent / "data" / "baselines" / "punch_2d_smoke.json"
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +25,12 @@ def smoke(smoke_comparison):
 def test_comparison_runs_end_to_end_with_sane_metrics(smoke):
     case, result, _ = smoke
     assert result.times.tolist() == [0.0, 5.0, 10.0, 15.0, 20.0]
-    for theta in (result.dem_theta, result.fem_theta, result.fem_nodal_theta, result.dem_nodal_theta):
+    for theta in (
+        result.dem_theta,
+        result.fem_theta,
+        result.fem_nodal_theta,
+        result.dem_nodal_theta,
+    ):
         finite = theta[np.isfinite(theta)]
         # θ is a normalised rise: within [0, 1] up to the schemes' small undershoots (the
         # anisotropic K of a disordered packing does not keep P1's M-matrix property).
@@ -74,39 +78,116 @@ def test_probe_histories_and_punch_heat_agree_with_the_fields(smoke):
 
 def test_outputs_written_and_the_verdict_follows_the_case_tolerances(smoke):
     case, result, path = smoke
-    metrics = json.loads((path / "metrics.json").read_text())
+    text = (path / "metrics.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    metrics = json.loads(text)
     assert metrics["final"] == pytest.approx(result.metrics["final"])
+    assert metrics["units"]["punch_heat.dem"] == "J" and metrics["units"]["times"] == "s"
+    assert "run_id" in metrics
     vtu = meshio.read(path / "fem" / "final.vtu")
     data = vtu.point_data
     assert np.allclose(data["error"], data["theta"] - data["dem_theta"])
     assert np.allclose(data["theta"], result.fem_nodal_theta[-1])
-    verdict = metrics["verdict"]
-    for check in verdict["checks"]:
-        assert check["passed"] == (check["value"] is not None and check["value"] <= check["tolerance"])
-    assert verdict["passed"] == all(c["passed"] for c in verdict["checks"])
+    stored = metrics["verdict"]
+    for check in stored["checks"]:
+        assert check["passed"] == (
+            check["value"] is not None and check["value"] <= check["tolerance"]
+        )
+    # One verdict: what the comparison wrote is what verdict() gives from the written metrics.
+    again = verdict(metrics, case)
+    assert again["outcome"] == stored["outcome"] and again["checks"] == stored["checks"]
+    # The smoke flagship (20 s of still-air heating) heats a few particles: outside the range.
+    assert stored["outcome"] == "outside" and not stored["regime"]["inside"]
+    assert stored["regime"]["heated_particles"] < case.compare.min_heated_particles
 
 
-def test_demfem_compare_checks_the_baseline(tmp_path, capsys):
-    out = tmp_path / "run"
-    args = ["compare", str(FLAGSHIP), "--smoke", "--out", str(out), "--set", "output.vtu=false"]
-    assert main([*args, "--baseline", str(BASELINE)]) == 0
-    printed = capsys.readouterr().out
-    assert "verdict:" in printed and "FAIL " not in printed.split("against the baseline")[1]
-    # The same run against a baseline made stricter than it is: the check must fail.
-    baseline = json.loads(BASELINE.read_text())
-    for entry in baseline["metrics"].values():
-        entry["value"] = 0.5 * entry["value"] - 2 * entry["tolerance"]
-    strict = tmp_path / "strict.json"
-    strict.write_text(json.dumps(baseline))
-    code = main([*args, "--force", "--baseline", str(strict)])
-    assert code == EXIT_REGRESSION
-    assert "FAIL " in capsys.readouterr().out
+def test_heated_zone_and_regime_numbers_at_every_output(smoke):
+    case, result, _ = smoke
+    metrics = result.metrics
+    n = len(result.times)
+    for block in (metrics["heated"], metrics["coarse_grained"]["heated"], metrics["regime"]):
+        assert len(block["per_time"]) == n and block["final"] == block["per_time"][-1]
+    # The heated zone holds the particles with θ > 0.01 in either model, the count of the
+    # regime those above 0.1 in the DEM: both read again from the fields here.
+    final = result.dem_theta[-1], result.fem_theta[-1]
+    inside = np.isfinite(final[1])
+    zone = ((final[0] > 0.01) | (final[1] > 0.01)) & inside
+    assert metrics["heated"]["final"]["particles"] == int(zone.sum())
+    assert 0 < zone.sum() < 0.2 * case.particles.count  # the flagship's thin hot zone
+    regime = metrics["regime"]
+    assert regime["final"]["heated_particles"] == int(np.count_nonzero(final[0] > 0.1))
+    d = metrics["penetration"]["mean_diameter"]
+    assert regime["width_diameters"] == pytest.approx(metrics["parameters"]["width"] / d)
+    ell = regime["final"]["penetration_dem_diameters"]
+    assert regime["final"]["width_over_penetration"] == pytest.approx(
+        regime["width_diameters"] / ell
+    )
+    # Hertz contacts of 1.5 mm steel under grain loads: Bi = H/(λπR) ~ 10⁻³ ≪ 1 (DESIGN.md).
+    assert 0 < regime["contact_biot"] < 0.05
+    heat = metrics["punch_heat"]["per_time"]
+    assert [row["time"] for row in heat] == result.times.tolist()
+    assert heat[-1]["dem"] == metrics["punch_heat"]["dem"] and heat[0]["dem"] == 0.0
 
 
-def test_a_bad_baseline_file_is_refused_before_the_run(tmp_path, capsys):
-    bad = tmp_path / "bad.json"
-    bad.write_text("{not json")
-    code = main(["compare", str(FLAGSHIP), "--out", str(tmp_path / "r"), "--baseline", str(bad)])
-    assert code == EXIT_INPUT_ERROR
-    assert "--baseline" in capsys.readouterr().err
-    assert not (tmp_path / "r").exists()
+def _ramp_simulation(schedule, start, times, count=3):
+    """A finished 'run' as march reads it: the case's step and scheme, the heat outputs on
+    the DEM's clock from ``start`` [s], the heat stepper's schedules."""
+    from dem.thermal import TemperatureSchedule
+
+    heat = SimpleNamespace(
+        stepper=SimpleNamespace(
+            parameters=SimpleNamespace(startup_steps=2),
+            punch_schedule=schedule,
+            wall_schedules=[TemperatureSchedule(293.15, 293.15)],
+        )
+    )
+    case = SimpleNamespace(heat=SimpleNamespace(integrator="backward_euler", dt=0.5))
+    outputs = [{"time": start + t, "temperature": np.full(count, 293.15)} for t in times]
+    return SimpleNamespace(case=case, heat=heat, heat_outputs=outputs,
+                           scene=SimpleNamespace(walls=SimpleNamespace(names=["left"])))  # fmt: skip
+
+
+def test_the_fem_punch_follows_the_dem_temperature_ramp():
+    # The FEM's punch reservoir is the DEM's schedule, on the DEM's clock: a 1D slab whose
+    # left end is the punch held at its reservoir temperature; the heating window starts
+    # 3 s after the start of heating (the punching), inside a 10 s ramp from 20 to 1000 °C.
+    import skfem
+
+    from coupling.compare import _reservoir
+    from coupling.pipeline import march
+    from dem.thermal import TemperatureSchedule
+    from fem_reference import HeatProblem, ImposedTemperature, Robin
+
+    schedule = TemperatureSchedule(293.15, 1273.15, 10.0)
+    start, times = 3.0, [0.0, 2.0, 4.0, 6.0, 10.0]
+    simulation = _ramp_simulation(schedule, start, times)
+    reservoir = _reservoir(simulation, "punch")
+    # Ramping: a function of the DEM's clock (f(x, t) for the FEM), not its final value.
+    assert reservoir(np.zeros((1, 1)), start) == schedule(start)
+    mesh = skfem.MeshLine(np.linspace(0.0, 0.01, 21)).with_boundaries(
+        {"punch": lambda x: np.isclose(x[0], 0.0)}
+    )
+    problem = HeatProblem(mesh, 1.0, capacity=1e3,
+                          boundary_conditions={"punch": ImposedTemperature(reservoir)})  # fmt: skip
+    centres = np.array([[0.0], [0.005], [0.01]])
+    marched = march(problem, simulation, initial=293.15, centres=centres, cold=293.15, hot=1273.15)
+    assert marched.times.tolist() == times
+    # θ of the punch end at each output is the ramp's at the DEM's time start + t.
+    expected = [(schedule(start + t) - 293.15) / 980.0 for t in times]
+    np.testing.assert_allclose(marched.fem_theta[:, 0], expected, rtol=0, atol=1e-12)
+    assert expected[0] == pytest.approx(0.3) and expected[-1] == pytest.approx(1.0)
+    # A Robin punch on the same schedule takes less heat early in the ramp than one held at
+    # its final temperature from the start (the fixed-temperature behaviour before the fix).
+    robin = {"punch": Robin(10.0, reservoir)}
+    held = {"punch": Robin(10.0, 1273.15)}
+    ramped, fixed = (
+        march(HeatProblem(mesh, 1.0, capacity=1e3, boundary_conditions=bc), simulation,
+              initial=293.15, centres=centres, cold=293.15, hot=1273.15).fem_terms
+        for bc in (robin, held)
+    )  # fmt: skip
+    assert 0 < ramped[1]["punch"] < 0.8 * fixed[1]["punch"]
+    # Past the ramp the schedule is the constant: a step gives the number, not a function.
+    assert (
+        _reservoir(_ramp_simulation(TemperatureSchedule(293.15, 1273.15), 0, [0]), "punch")
+        == 1273.15
+    )

@@ -1,0 +1,207 @@
+"""The two ends every comparison shares: the DEM run with its frozen network, and the FEM
+march over the DEM's heating window (DESIGN.md, The comparison layer).
+
+    case ──run_dem──▶ DemRun (the simulation, FrozenNetwork: the state of the freeze)
+                          │  (the caller derives its continuum problem from it)
+    problem ──march──▶ Marched: θ of both models at every DEM heat output
+
+:func:`run_dem` runs :class:`dem.simulation.Simulation` with a :class:`FrozenNetwork`
+observer, whose ``on_freeze(sim, network)`` the simulation calls right after it builds the
+frozen heat network: the scene of that moment, the particle temperatures and the per-row
+conductances are what the continuum is derived from. :func:`march` advances the FEM
+problem with the DEM's step and scheme, its clock on the DEM's (so a reservoir schedule —
+``punch.temperature_ramp`` — is the same function of time in both), and records θ
+(:func:`coupling.metrics.theta`) of both models at each of the DEM's heat outputs. The punch
+comparison (:mod:`coupling.compare`), the lattice comparison (:mod:`coupling.lattice`) and the
+study functions (:mod:`coupling.studies`) use both.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cases.loader import Case
+from coupling.metrics import theta
+from dem.build import build_scene
+from dem.errors import RunError
+from dem.progress import Progress
+from dem.rundir import RunDirectory
+from dem.simulation import Simulation
+
+__all__ = ["DemRun", "FrozenNetwork", "Marched", "march", "run_dem"]
+
+
+class FrozenNetwork:
+    """Observer of a simulation that keeps the state of the freeze (``on_freeze``).
+
+    Attributes (None until the freeze)
+    ----------
+    scene : a copy of the scene when the network froze (positions, candidates, punch)
+    temperature : (N,) particle temperatures then [K]
+    contact : (n_rows,) contact conductance of each candidate row [W/K]
+    radiation : (n_rows,) linearised radiative conductance of each row then [W/K] (zeros
+        with radiation off)
+    conductance : contact + radiation [W/K]: radiation, when on, is part of the network the
+        continuum is derived from
+    normal_force : (n_rows,) the averaged normal force the network was built under [N]
+    """
+
+    def __init__(self) -> None:
+        self.scene = None
+        self.temperature = None
+        self.contact = None
+        self.radiation = None
+        self.conductance = None
+        self.normal_force = None
+
+    @property
+    def frozen(self) -> bool:
+        return self.scene is not None
+
+    def on_freeze(self, sim, network) -> None:
+        self.scene = sim.scene.copy()
+        self.temperature = sim.scene.bodies.temperature.copy()
+        self.contact = np.array(network.conductance, dtype=float, copy=True)
+        self.radiation = np.array(network.radiation, dtype=float, copy=True)
+        self.conductance = self.contact + self.radiation
+        self.normal_force = np.array(sim.heat.frozen_force, dtype=float, copy=True)
+
+
+@dataclass
+class DemRun:
+    """A finished DEM run: the simulation (its heat outputs, its heat model), the state at
+    the freeze (``frozen``) and the wall times of its phases [s]."""
+
+    simulation: Simulation
+    frozen: FrozenNetwork
+    timings: dict
+
+
+def run_dem(case: Case, run_dir: RunDirectory | None = None) -> DemRun:
+    """The DEM run of a case, keeping the state at the freeze (the continuum's source).
+
+    Raises
+    ------
+    RunError
+        heat off, or the mechanics never froze (heat.freeze = false, or the bed not at rest
+        within run.duration): the comparison window starts at the freeze.
+    """
+    timings: dict[str, float] = {}
+    started = time.perf_counter()
+    scene = build_scene(case)
+    simulation = Simulation(case, scene, run_dir)
+    if simulation.heat is None:
+        raise RunError("heat.enabled = false: there is no temperature field to compare")
+    frozen = FrozenNetwork()
+    simulation.add_observer(frozen)
+    simulation.run()
+    timings["dem"] = time.perf_counter() - started
+    for phase in simulation.phases:
+        timings[f"dem_{phase.name.split()[0]}"] = phase.wall_time
+    if not frozen.frozen:
+        raise RunError(
+            "the DEM run never froze its mechanics (heat.freeze = false, or the bed not at "
+            "rest within run.duration): the comparison window starts at the freeze"
+        )
+    return DemRun(simulation, frozen, timings)
+
+
+@dataclass
+class Marched:
+    """Both models at the DEM's heat outputs.
+
+    ``times`` (n_times,) heating times from the freeze [s]; ``dem_theta``, ``fem_theta``
+    (n_times, N) θ at the particle centres (NaN where a centre is outside the mesh);
+    ``fem_nodal``, ``dem_nodal`` (n_times, n_dofs) the FEM nodal θ and the DEM θ
+    coarse-grained onto the nodes (None without a coarse-graining); ``fem_probes``
+    (n_times, n_probes) θ at the probe points; per output the FEM's heat rates into the
+    domain per boundary part ``fem_rates`` [W], its stored heat and ledger residual [J] and
+    its ledger terms ``fem_terms`` [J] (cumulative from the freeze); ``solver`` the
+    TransientSolver at the end.
+    """
+
+    times: np.ndarray
+    dem_theta: np.ndarray
+    fem_theta: np.ndarray
+    fem_nodal: np.ndarray | None
+    dem_nodal: np.ndarray | None
+    fem_probes: np.ndarray | None
+    fem_rates: list[dict] = field(default_factory=list)
+    fem_stored: list[float] = field(default_factory=list)
+    fem_residual: list[float] = field(default_factory=list)
+    fem_terms: list[dict] = field(default_factory=list)
+    solver: object = None
+
+
+def march(
+    problem,
+    simulation: Simulation,
+    *,
+    initial,
+    centres: np.ndarray,
+    cold: float,
+    hot: float,
+    coarse: Callable[[np.ndarray], np.ndarray] | None = None,
+    probe_points: np.ndarray | None = None,
+) -> Marched:
+    """Advance the FEM ``problem`` over the DEM run's heating window, recording both fields.
+
+    Parameters
+    ----------
+    problem : the continuum's HeatProblem (its reservoir temperatures functions of the DEM's
+        heat clock, or constants)
+    simulation : the finished DEM run (its ``heat_outputs``, case, heat stepper)
+    initial : the FEM field at the freeze [K]: nodal values or a number
+    centres : (N, d_mesh) the particle centres in the mesh's coordinates [m]
+    cold, hot : T_0 and T_hot of θ [K]
+    coarse : the DEM θ (N,) → the coarse-grained DEM θ at the FEM nodes, or None
+    probe_points : (n, d_mesh) where to record the FEM θ besides the centres, or None
+
+    The FEM takes the DEM's heat step and scheme (backward Euler, or Crank–Nicolson after the
+    DEM's start-up steps of backward Euler) from the time of the first heat output (the
+    freeze) on the DEM's clock.
+    """
+    from fem_reference import Probes, TransientSolver
+
+    case = simulation.case
+    outputs = simulation.heat_outputs
+    start = outputs[0]["time"]
+    crank_nicolson = case.heat.integrator == "crank_nicolson"
+    startup = simulation.heat.stepper.parameters.startup_steps if crank_nicolson else 0
+    solver = TransientSolver(problem, case.heat.dt, theta=0.5 if crank_nicolson else 1.0,
+                             initial=initial, time=start, startup_steps=startup)  # fmt: skip
+    at_centres = Probes(problem, centres, allow_outside=True)
+    probes = Probes(problem, probe_points, allow_outside=True) if probe_points is not None else None
+    times, dem, fem, fem_nodal, dem_nodal, fem_probes = [], [], [], [], [], []
+    result = Marched(np.zeros(0), np.zeros(0), np.zeros(0), None, None, None)
+    with Progress("FEM", outputs[-1]["time"] - start, "s") as progress:
+        for row in outputs:
+            target = row["time"]
+            while solver.time < target - 1e-9:
+                solver.step()
+                progress.update(solver.time - start)
+            dem_row = theta(row["temperature"], cold, hot)
+            times.append(target - start)
+            dem.append(dem_row)
+            fem.append(theta(at_centres(solver.temperature), cold, hot))
+            if coarse is not None:
+                fem_nodal.append(theta(solver.temperature, cold, hot))
+                dem_nodal.append(coarse(dem_row))
+            if probes is not None:
+                fem_probes.append(theta(probes(solver.temperature), cold, hot))
+            result.fem_rates.append({k: float(v) for k, v in solver.rates.items()})
+            result.fem_stored.append(float(solver.ledger.stored))
+            result.fem_residual.append(float(solver.ledger.residual))
+            result.fem_terms.append({k: float(v) for k, v in solver.ledger.terms.items()})
+    result.times = np.array(times)
+    result.dem_theta, result.fem_theta = np.array(dem), np.array(fem)
+    if coarse is not None:
+        result.fem_nodal, result.dem_nodal = np.array(fem_nodal), np.array(dem_nodal)
+    if probes is not None:
+        result.fem_probes = np.array(fem_probes)
+    result.solver = solver
+    return result

@@ -1,0 +1,244 @@
+"""The verdict of a comparison, computed once (DESIGN.md, "When a verdict means something").
+
+:func:`verdict` reads a comparison's metrics (``metrics.json``) and its case's ``[compare]``
+section and gives one of three outcomes:
+
+* ``"outside"`` — outside the continuum's range: the heat reached too few diameters (the DEM's
+  penetration length ℓ/d below ``compare.min_penetration_diameters``) or too few particles
+  (θ > 0.1 in fewer than ``compare.min_heated_particles``). No continuum matches a field a
+  few grains deep particle by particle, and its checks are reported but decide nothing;
+* ``"pass"`` — inside the range, every check within its tolerance;
+* ``"fail"`` — inside the range, a check beyond its tolerance (or not computable).
+
+A punch case checks the heated zone's coarse-grained relative L2 of θ (``compare.relative_l2``)
+and the punch heat over the window (``compare.punch_heat``) — not the whole-domain mean |Δθ|,
+which a bed that stays cold in both models makes small. A lattice case (no regime: the whole
+slab heats) checks the fitted orders of the DEM–FEM difference under refinement
+(``compare.min_order``), the largest |Δθ| (``compare.max_absolute``) and the relative L2, L∞
+and mean |Δθ| at the centres.
+
+The result, ``metrics["verdict"]``::
+
+    {"outcome": "pass" | "fail" | "outside", "summary": one line, "passed": outcome == "pass",
+     "checks": [{"metric": dotted path, "value", "tolerance", "bound": "upper" | "lower",
+                 "unit", "passed", "origin", "name", "meaning", "key"}],
+     "regime": {"penetration_dem_diameters", "penetration_fem_diameters",
+                "penetration_estimate_diameters", "width_diameters", "width_over_penetration",
+                "heated_particles", "contact_biot", "thresholds": {...}, "inside", "reason"}
+               or None (lattice cases)}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from cases.loader import Case
+from cases.schema import CompareSpec
+from coupling.metrics import HEATED_THETA
+
+__all__ = ["OUTCOMES", "check_lines", "regime_line", "verdict"]
+
+OUTCOMES = ("pass", "fail", "outside")
+
+#: A punch case's checks: (name, dotted metric path, [compare] key, meaning).
+PUNCH_CHECKS = (
+    ("heated-zone coarse-grained relative L2", "coarse_grained.heated.final.relative_l2",
+     "relative_l2", "‖θ_FEM − θ_DEM‖₂/‖θ_DEM‖₂ on the mesh at the end, over the heated zone "
+     "(θ > 0.01 in either model), the DEM coarse-grained"),
+    ("punch heat", "punch_heat.relative_difference", "punch_heat",
+     "|Q_FEM − Q_DEM| / Q_DEM, heat delivered by the punch over the window"),
+)  # fmt: skip
+
+#: A lattice case's checks: (name, path, key, meaning, bound).
+LATTICE_CHECKS = (
+    ("fitted order, relative L2", "lattice.order.relative_l2", "min_order",
+     "−slope of log(relative L2 at the centres) against log(columns), K and C fixed", "lower"),
+    ("fitted order, max |Δθ|", "lattice.order.max_absolute", "min_order",
+     "−slope of log(max |Δθ|) against log(columns), K and C fixed", "lower"),
+    ("max |Δθ| at the centres", "max_absolute", "max_absolute",
+     "max over the particles of |θ_FEM − θ_DEM| at the end", "upper"),
+    ("relative L2 at the centres", "final.relative_l2", "relative_l2",
+     "‖θ_FEM − θ_DEM‖₂/‖θ_DEM‖₂ at the particle centres at the end", "upper"),
+    ("relative L∞ at the centres", "final.relative_linf", "relative_linf",
+     "max |θ_FEM − θ_DEM| / max |θ_DEM| at the particle centres at the end", "upper"),
+    ("mean |Δθ| at the centres", "final.mean_absolute", "mean_absolute",
+     "mean over the particles of |θ_FEM − θ_DEM| at the end", "upper"),
+)  # fmt: skip
+
+#: Where each default tolerance comes from (the case file may set its own).
+DEFAULT_ORIGINS = {
+    "relative_l2": "issue 12's agreement target (heated-zone coarse-grained L2 under 0.2), "
+    "provisional until the regime study (docs/validation.md) sets it",
+    "punch_heat": "issue 12's agreement target (punch heat within 10 %), provisional until the "
+    "regime study (docs/validation.md) sets it",
+    "relative_linf": "the schema's default",
+    "mean_absolute": "the schema's default",
+    "min_order": "the O(d²) of a lattice as a finite-difference scheme of the continuum "
+    "(DESIGN.md, verification ladder), less 0.3 for the pre-asymptotic coarse levels "
+    "(tests/test_lattice_convergence.py's bound)",
+    "max_absolute": "the schema's default",
+    "min_penetration_diameters": "provisional: issue 18 measured agreement from ℓ/d ≈ 9 "
+    "(hertz+gas_gap, convection off); the regime study sets it",
+    "min_heated_particles": "provisional, until the regime study sets it",
+}
+
+
+def _default(key: str):
+    return next(f.default for f in dataclasses.fields(CompareSpec) if f.name == key)
+
+
+def _origin(case: Case, key: str) -> str:
+    value = getattr(case.compare, key)
+    if value == _default(key):
+        return f"compare.{key} default: {DEFAULT_ORIGINS[key]}"
+    return f"compare.{key} = {value:g}, the case's [compare] section ({case.case.name})"
+
+
+def _value(metrics: dict, path: str):
+    from coupling.regression import metric_value
+
+    return metric_value(metrics, path)
+
+
+def _check(metrics, case, name, path, key, meaning, bound="upper") -> dict:
+    value = _value(metrics, path)
+    tolerance = float(getattr(case.compare, key))
+    if value is None:
+        passed = False  # not computable (no heat reached anything): it cannot pass
+    else:
+        passed = value <= tolerance if bound == "upper" else value >= tolerance
+    return {"metric": path, "value": value, "tolerance": tolerance, "bound": bound, "unit": "",
+            "passed": bool(passed), "origin": _origin(case, key), "name": name,
+            "meaning": meaning, "key": f"compare.{key}"}  # fmt: skip
+
+
+def _regime(metrics: dict, case: Case) -> dict:
+    """The regime block of the verdict: the final scale-separation numbers against the
+    thresholds (ℓ from the DEM: the field the continuum is asked to represent)."""
+    numbers = metrics["regime"]
+    final = numbers["final"]
+    thresholds = {
+        "min_penetration_diameters": float(case.compare.min_penetration_diameters),
+        "min_heated_particles": int(case.compare.min_heated_particles),
+    }
+    penetration = final["penetration_dem_diameters"]
+    heated = int(final["heated_particles"])
+    problems = []
+    # None: θ stays above 0.1 down the whole axis (heat went beyond the bed): deep enough.
+    if penetration is not None and penetration < thresholds["min_penetration_diameters"]:
+        problems.append(
+            f"ℓ/d = {penetration:.3g} (DEM, θ = {HEATED_THETA:g} on the axis) is below "
+            f"compare.min_penetration_diameters = {thresholds['min_penetration_diameters']:g}"
+        )
+    if heated < thresholds["min_heated_particles"]:
+        problems.append(
+            f"{heated} particles above θ = {HEATED_THETA:g}, fewer than "
+            f"compare.min_heated_particles = {thresholds['min_heated_particles']}"
+        )
+    inside = not problems
+    if inside:
+        depth = "beyond the bed" if penetration is None else f"{penetration:.3g}"
+        reason = (
+            f"inside the continuum's range: ℓ/d = {depth} ≥ "
+            f"{thresholds['min_penetration_diameters']:g} and {heated} heated particles ≥ "
+            f"{thresholds['min_heated_particles']}"
+        )
+    else:
+        reason = "outside the continuum's range: " + "; ".join(problems)
+    return {
+        "penetration_dem_diameters": penetration,
+        "penetration_fem_diameters": final["penetration_fem_diameters"],
+        "penetration_estimate_diameters": numbers["penetration_estimate_diameters"],
+        "width_diameters": numbers["width_diameters"],
+        "width_over_penetration": final["width_over_penetration"],
+        "heated_particles": heated,
+        "contact_biot": numbers["contact_biot"],
+        "thresholds": thresholds,
+        "inside": inside,
+        "reason": reason,
+    }
+
+
+def verdict(metrics: dict, case: Case) -> dict:
+    """The outcome of a comparison from its metrics and its case (module docstring).
+
+    Parameters
+    ----------
+    metrics : a punch comparison's (with ``regime``, ``coarse_grained.heated``,
+        ``punch_heat``) or a lattice comparison's (with ``lattice.order``, ``max_absolute``)
+    case : the case compared (its ``[compare]`` tolerances and thresholds)
+
+    Returns
+    -------
+    dict, ``metrics["verdict"]``'s layout (module docstring)
+    """
+    if "lattice" in metrics:
+        checks = [_check(metrics, case, n, p, k, m, b) for n, p, k, m, b in LATTICE_CHECKS]
+        regime = None
+    else:
+        checks = [_check(metrics, case, n, p, k, m) for n, p, k, m in PUNCH_CHECKS]
+        # Metrics written before the comparison measured its regime have none: the checks
+        # alone then decide, and the summary says the regime is unknown.
+        regime = _regime(metrics, case) if "regime" in metrics else None
+    failed = [c for c in checks if not c["passed"]]
+    if regime is not None and not regime["inside"]:
+        outcome = "outside"
+        state = "fail" if failed else "pass"
+        summary = (
+            f"OUTSIDE the continuum's range — {regime['reason'].split(': ', 1)[1]}; the "
+            f"{len(checks)} checks ({state} as they stand) decide nothing here"
+        )
+    elif failed:
+        outcome = "fail"
+        summary = "FAIL — " + "; ".join(_short(c) for c in failed)
+    else:
+        outcome = "pass"
+        summary = "PASS — " + "; ".join(_short(c) for c in checks)
+    if regime is None and "lattice" not in metrics:
+        summary += " (the regime was not measured: metrics from before it was)"
+    return {"outcome": outcome, "summary": summary, "passed": outcome == "pass",
+            "checks": checks, "regime": regime}  # fmt: skip
+
+
+def _short(check: dict) -> str:
+    value = "n/a" if check["value"] is None else f"{check['value']:.3g}"
+    sign = "≤" if check["bound"] == "upper" else "≥"
+    relation = sign if check["passed"] else "not " + sign
+    return f"{check['name']} {value} {relation} {check['tolerance']:.3g}"
+
+
+def regime_line(regime: dict | None) -> str:
+    """One line for the console: the regime's numbers and what they mean."""
+    if regime is None:
+        return "regime: a lattice (the whole slab heats): no scale-separation threshold applies"
+
+    def number(value, digits=3):
+        return "n/a" if value is None else f"{value:.{digits}g}"
+
+    estimate = regime["penetration_estimate_diameters"]
+    estimate_text = "∞ (h_a = 0: no convection)" if estimate is None else number(estimate)
+    dem = regime["penetration_dem_diameters"]
+    return (
+        f"regime: ℓ/d DEM {'beyond the bed' if dem is None else number(dem)}, FEM "
+        f"{number(regime['penetration_fem_diameters'])}, √(K/h_a)/d {estimate_text}; "
+        f"w/d {number(regime['width_diameters'])}, w/ℓ "
+        f"{number(regime['width_over_penetration'])}; {regime['heated_particles']} particles "
+        f"above θ = {HEATED_THETA:g}; contact Biot {number(regime['contact_biot'], 2)} — "
+        f"{'inside' if regime['inside'] else 'outside'} the continuum's range"
+    )
+
+
+def check_lines(result: dict) -> list[str]:
+    """The checks as table rows for the console (what each is against and where from)."""
+    outside = result["outcome"] == "outside"
+    header = "result (decides nothing: outside the range)" if outside else "result"
+    lines = [f"  {'check':<40} {'value':>10} {'tolerance':>12}  {header}"]
+    for check in result["checks"]:
+        value = "n/a" if check["value"] is None else f"{check['value']:.3g}"
+        sign = "≤" if check["bound"] == "upper" else "≥"
+        state = "pass" if check["passed"] else "fail" if outside else "FAIL"
+        lines.append(
+            f"  {check['name']:<40} {value:>10} {sign + ' ' + format(check['tolerance'], '.3g'):>12}"
+            f"  {f'({state})' if outside else state}"
+        )
+    return lines
