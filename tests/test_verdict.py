@@ -123,14 +123,18 @@ def test_one_set_of_metrics_gives_one_verdict_to_every_consumer(case, tmp_path):
     text = summary_table(stored)
     assert "verdict: PASS" in text and "FAIL" not in text
     assert exit_code(stored["verdict"]["outcome"], strict=True) == 0
+    from cases import write_case
     from coupling import report
 
+    write_case(case, tmp_path / "case.toml")
     run = report.RunData(tmp_path, {"case": {"name": "punch_2d"}, "punch": {}}, stored, {}, [])
-    shown = report.verdict(run)
-    # TODO(report helper): once coupling.report shows metrics["verdict"]["outcome"], compare
-    # that field; today it passes the stored verdict through with computed_by_report False.
-    assert not shown["computed_by_report"]
-    assert shown.get("outcome", "pass" if shown["passed"] else "?") == "pass"
+    shown = report.run_verdict(run)  # what the report displays: the verdict the run wrote
+    assert shown["outcome"] == "pass" and not shown["recomputed"]
+    assert shown["checks"] == stored["verdict"]["checks"]
+    # A run without a verdict: the report recomputes it with the same function, and says so.
+    del run.metrics["verdict"]
+    recomputed = report.run_verdict(run)
+    assert recomputed["outcome"] == "pass" and recomputed["recomputed"]
     # And the other way round: the centres fail, the heated zone passes → still one answer.
     failing = punch_metrics(heated_l2=0.9, centres_l2=0.1)
     failing["verdict"] = verdict(failing, case)
