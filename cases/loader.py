@@ -19,6 +19,8 @@ from typing import Any
 
 import tomli_w
 
+from cases.errors import InputError
+from cases.lattice import lattice_geometry
 from cases.schema import (
     CELSIUS_TO_KELVIN,
     SECTIONS,
@@ -39,14 +41,11 @@ from cases.schema import (
     RunSpec,
     file_key,
 )
-from dem.errors import InputError
 
 __all__ = ["Case", "apply_override", "load_case", "parse_case", "write_case"]
 
 
 def _lattice(tables: dict):
-    from dem.packing import lattice_geometry
-
     lattice = tables["lattice"]
     return lattice_geometry(
         lattice["kind"], lattice["columns"], lattice["rows"], tables["box"]["size"]
