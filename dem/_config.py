@@ -19,5 +19,7 @@ JIT_PARALLEL = {**JIT, "parallel": True}
 
 
 def deterministic() -> bool:
-    """True when ``DEMFEM_DETERMINISTIC=1``: callers then run numba on one thread."""
+    """True when ``DEMFEM_DETERMINISTIC=1``: every run of the process is then in
+    deterministic mode, as with ``run.deterministic = true`` (:class:`dem.run.Simulation`
+    sets numba to one thread), whatever its case says."""
     return os.environ.get("DEMFEM_DETERMINISTIC", "0") == "1"

@@ -96,7 +96,7 @@ _TABLE_A4 = np.array(
 )
 _TEMPERATURE = _TABLE_A4[:, 0]  # [K]
 _DENSITY = _TABLE_A4[:, 1]  # [kg/m³]
-_SPECIFIC_HEAT = _TABLE_A4[:, 2] * 1e3  # [J/(kg·K)]
+# Column 2, c_p [kJ/(kg·K)], is kept as the table gives it; no law here uses it.
 _VISCOSITY = _TABLE_A4[:, 3] * 1e-7  # [Pa·s]
 _CONDUCTIVITY = _TABLE_A4[:, 4] * 1e-3  # [W/(m·K)]
 _PRANDTL = _TABLE_A4[:, 5]  # [-]

@@ -103,10 +103,13 @@ class ThermalParameters:
             raise InputError(
                 "heat.integrator", self.integrator, f"must be one of {', '.join(INTEGRATORS)}"
             )
+        # Not case keys (a case sets only heat.integrator): a wrong value is the caller's bug.
         if not 0.0 < self.safety <= 1.0:
-            raise InputError("heat.explicit_safety", self.safety, "must be in (0, 1]")
+            raise ValueError(f"ThermalParameters.safety = {self.safety!r}: must be in (0, 1]")
         if self.startup_steps < 0:
-            raise InputError("heat.startup_steps", self.startup_steps, "must be >= 0")
+            raise ValueError(
+                f"ThermalParameters.startup_steps = {self.startup_steps!r}: must be >= 0"
+            )
 
 
 @dataclass

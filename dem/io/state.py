@@ -35,6 +35,7 @@ __all__ = [
     "FORMAT",
     "SCHEMA",
     "VERSION",
+    "atomic_target",
     "read_extra",
     "read_state",
     "read_state_arrays",
@@ -174,7 +175,7 @@ def write_state(
                 raise ValueError(f"write_state: scene field {key}: {exc}") from exc
             datasets.append((group_name, name, value, dtype, units))
     try:
-        with _atomic_target(path, durable=True) as tmp, h5py.File(tmp, "w") as file:
+        with atomic_target(path, durable=True) as tmp, h5py.File(tmp, "w") as file:
             file.attrs["format"] = FORMAT
             file.attrs["version"] = VERSION
             file.attrs["dim"] = scene.dim
@@ -256,7 +257,7 @@ def _write_extra(group: h5py.Group, extra: Mapping[str, object], where: str) -> 
 
 
 @contextmanager
-def _atomic_target(path: Path, durable: bool = False) -> Iterator[Path]:
+def atomic_target(path: Path, durable: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it over ``path`` on success.
 
     The temporary file sits in the same directory so that ``os.replace`` is an atomic

@@ -38,7 +38,7 @@ import numpy as np
 
 from dem.contacts import SPHERE_SPHERE, STATUS_NO_CONTACT
 from dem.errors import InputError
-from dem.io.state import _atomic_target
+from dem.io.state import atomic_target
 from dem.scene import Scene
 
 __all__ = ["VtkSeriesWriter", "contacts_mesh", "particles_mesh", "write_pvd"]
@@ -254,12 +254,12 @@ def write_pvd(path: str | os.PathLike, entries: list[tuple[float, str]]) -> None
         )
     ElementTree.indent(root)
     path = Path(path)
-    with _atomic_target(path) as tmp:
+    with atomic_target(path) as tmp:
         ElementTree.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
 
 
 def _write_vtu(path: Path, mesh: meshio.Mesh) -> None:
-    with _atomic_target(path) as tmp:
+    with atomic_target(path) as tmp:
         # The temporary name does not end in .vtu, so the format is named explicitly.
         meshio.write(tmp, mesh, file_format="vtu")
 
