@@ -160,3 +160,65 @@ def test_progress_lines_give_the_estimated_time_to_go(tmp_path):
     heating = [line for line in lines if " heating (frozen): t = " in line]
     assert deposition and all("; ETA ≤" in line for line in deposition)
     assert heating and all("; ETA " in line and "≤" not in line for line in heating)
+
+
+COLUMN = CASES_DIR / "column.toml"
+
+
+class _Recorder:
+    """An observer keeping each step's phase, candidate keys and normal forces [N], and the
+    force the network was frozen under."""
+
+    def __init__(self) -> None:
+        self.steps: list[tuple[str, bytes, np.ndarray]] = []
+        self.frozen: np.ndarray | None = None
+
+    def on_step(self, simulation, report, phase) -> None:
+        table = simulation.scene.candidates
+        force = table.impulse[:, 0] / simulation.parameters.dt
+        self.steps.append((phase, table.keys().tobytes(), force.copy()))
+
+    def on_freeze(self, simulation, network) -> None:
+        self.frozen = simulation.heat.frozen_force.copy()
+        self.keys = simulation.scene.candidates.keys().tobytes()
+
+
+def test_a_listed_start_at_rest_is_judged_at_rest_and_freezes():
+    # Issue 13: the column's five spheres rest on the floor from the start; its mechanics
+    # runs run.duration = 0.05 s, 50 steps (its listed start has no deposition). Judged at
+    # rest, the heating is frozen, not fully coupled at 1 ms steps.
+    case = load_case(COLUMN, ["heat.enabled=true", "heat.duration=2", "heat.output_interval=1"])
+    recorder = _Recorder()
+    simulation = Simulation(case, build_scene(case), observers=[recorder])
+    phases = simulation.run()
+    assert [p.name for p in phases] == ["mechanics", "heating (frozen)"]
+    assert phases[0].steps == 50 and phases[0].at_rest  # the full duration, then judged
+    assert recorder.frozen is not None
+    assert len(simulation.heat_outputs) == 3  # t = 0, 1, 2 s
+
+
+def test_the_frozen_network_averages_the_last_steps_of_the_deposition():
+    # Issue 13: after a deposition (heat on, no punch) the network is frozen under the
+    # forces averaged over the last heat.freeze_average_steps steps of the deposition, the
+    # last mechanical phase; they used to be recorded only in heated mechanics, so the
+    # network took the last step's impulses. The expected mean is the observer's own,
+    # over the steps with the freeze's candidate keys (the same np.mean: exact).
+    steps = 10
+    case = load_case(
+        COLUMN,
+        [
+            "particles.initial=loose", "particles.positions=[]", "particles.radii=[]",
+            "particles.count=24", "particles.radius_min=1e-3",
+            "particles.radius_max=1.2e-3", "run.deposit=true", "run.deposition_time=1.0",
+            "heat.enabled=true", "heat.duration=1", f"heat.freeze_average_steps={steps}",
+        ],
+    )  # fmt: skip
+    recorder = _Recorder()
+    simulation = Simulation(case, build_scene(case), observers=[recorder])
+    phases = simulation.run()
+    assert [p.name for p in phases] == ["deposition", "heating (frozen)"] and phases[0].at_rest
+    last = [force for phase, keys, force in recorder.steps[-steps:] if keys == recorder.keys]
+    assert all(phase == "deposition" for phase, _, _ in recorder.steps)
+    assert len(last) >= 2  # an average of several steps, not one
+    assert np.array_equal(recorder.frozen, np.mean(last, axis=0))
+    assert not np.array_equal(recorder.frozen, recorder.steps[-1][2])  # not the last step's

@@ -348,6 +348,7 @@ class Simulation:
             nscd_step (dem.nscd: drive the punch, detection, NSGS, update)
             guards.blow_up -> RunError, the last good state in state/last_good.h5
             steps.csv row; warn once of a capped solve and of a sustained overlap
+            record the normal forces (the frozen network's average)
             with heat: the temperatures advance over this step's network
             a frame every output.every steps
             widen the detector's skin if the step's reach calls for it
@@ -356,7 +357,9 @@ class Simulation:
 
         Returns the phase's summary.
         """
-        summary, loop, _ = self.progress.open_loop(name, self.scene.time)
+        summary, loop, fresh = self.progress.open_loop(name, self.scene.time)
+        if fresh:  # the frozen network averages the last steps of the last mechanical phase
+            self.forces.clear()
         parameters = NscdParameters(**{**vars(self.parameters), "drive_punch": drive_punch})
         run = self.case.run
         started = time.perf_counter()
@@ -380,8 +383,11 @@ class Simulation:
             self.steps_log.write_step(self.scene, report, name, self.detector.rebuilds)
             self._warn_violation(report)
             contact_set = guards.loaded_contacts(self.scene)
-            if heat and self.heat is not None:
-                self._heat_step(parameters.dt, self.scene.candidates.impulse[:, 0] / parameters.dt)
+            normal_force = self.scene.candidates.impulse[:, 0] / parameters.dt
+            if self.heat is not None:
+                self.forces.record(self.scene.candidates, normal_force)
+                if heat:
+                    self._heat_step(parameters.dt, normal_force)
             if self.scene.step % self.case.output.every == 0:
                 self.frames.write(self.scene, self._contact_data)
             self._widen_skin(report)
@@ -404,6 +410,9 @@ class Simulation:
                 summary.at_rest = True
                 break
         self._close_bar()
+        # Judged at rest whether or not the phase could stop there (a listed start runs its
+        # full run.duration): the last run.rest_steps steps were calm.
+        summary.at_rest = loop.calm_steps >= run.rest_steps
         summary.simulated_time = self.scene.time - loop.start_time
         summary.wall_time = loop.wall_time()
         if self.last_report is not None:
@@ -480,8 +489,6 @@ class Simulation:
     ) -> None:
         """One heat step of ``dt`` [s] (over this step's network under ``normal_force`` [N],
         or the frozen one), then a heat output when one is due."""
-        if normal_force is not None:
-            self.forces.record(self.scene.candidates, normal_force)
         before = self.scene.bodies.temperature.copy() if snapshot is None else snapshot
         try:
             self.heat.advance(dt, normal_force)
