@@ -39,7 +39,16 @@ from pathlib import Path
 from dem.errors import InputError
 from dem.rundir import check_one_run, record_files
 
-__all__ = ["RunData", "load_run", "register", "run_verdict", "unit_of", "write_report"]
+__all__ = [
+    "RunData",
+    "boundary_is_perfect",
+    "load_run",
+    "register",
+    "run_verdict",
+    "unit_of",
+    "verdict",
+    "write_report",
+]
 
 _CELSIUS = 273.15
 #: A Robin coefficient this many times the contacts' own ΣH_w/A_w (A_w bounded by the box)
@@ -204,6 +213,13 @@ def run_verdict(run: RunData) -> dict:
     except ImportError:  # before coupling.verdict: the comparison's own (pass / fail)
         from coupling.compare import verdict
     return {**_upgrade(verdict(run.metrics, case)), "recomputed": True}
+
+
+def verdict(run: RunData) -> dict:
+    """The former name of :func:`run_verdict` (with its ``computed_by_report`` key): the
+    same single verdict, for callers written before the rename."""
+    result = run_verdict(run)
+    return {**result, "computed_by_report": result["recomputed"]}
 
 
 def _upgrade(result: dict) -> dict:

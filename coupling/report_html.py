@@ -99,7 +99,7 @@ def _check_badge(check: dict, outcome: str | None) -> _Html:
     return _badge("pass" if check.get("passed") else "fail", muted=outcome == "outside")
 
 
-def _regime_text(regime: dict | None, run: RunData) -> str:
+def _regime_text(regime: dict | None, run: RunData, summary: str = "") -> str:
     if regime is None:
         return ("" if run.has_punch else
                 "A lattice: the whole slab heats, so no scale-separation threshold applies.")  # fmt: skip
@@ -109,7 +109,10 @@ def _regime_text(regime: dict | None, run: RunData) -> str:
         line = regime.get("reason", "")
     else:
         line = regime_line(regime).removeprefix("regime: ")
-    return f"<b>Regime</b>: {_e(line)}. {_e(regime.get('reason', ''))}."
+    reason = str(regime.get("reason", ""))
+    if reason.partition(": ")[2] in summary:  # the verdict's summary gave it already
+        reason = ""
+    return f"<b>Regime</b>: {_e(line)}." + (f" {_e(reason)}." if reason else "")
 
 
 def _summary(run: RunData, result: dict) -> str:
@@ -124,7 +127,7 @@ def _summary(run: RunData, result: dict) -> str:
     if dash and head.split()[0].lower() == str(outcome):  # the badge says it already
         summary = rest
     text = [f"<b>Verdict: {_badge(outcome)}</b> — {_e(summary.rstrip('.'))}."]
-    regime = _regime_text(result.get("regime"), run)
+    regime = _regime_text(result.get("regime"), run, summary)
     if regime:
         text.append(regime)
     if result.get("recomputed"):
