@@ -436,6 +436,15 @@ class RunDirectory:
                     "--force", str(target),
                     f"cannot remove the earlier run's file ({error.strerror or error})",
                 ) from None  # fmt: skip
+        # The folders the earlier run's files left empty (fem/, report/) go with them.
+        folders = {Path(p).parent for p in doomed} - {Path(".")}
+        for folder in sorted(folders, key=lambda f: len(f.parts), reverse=True):
+            target = _inside(self.path, folder.as_posix())
+            if target is not None and target.is_dir() and not target.is_symlink():
+                try:
+                    target.rmdir()  # only when empty: a user's file keeps it
+                except OSError:
+                    pass
 
     def _write(self, path: Path, write):
         """Run ``write`` (which writes ``path``); an OSError is one line naming the file."""

@@ -265,6 +265,14 @@ def test_force_chains_in_3d_show_the_slab_through_the_punch_axis():
     # The cylinder seen from the side is a 2R × h rectangle; 10 % as in 2D.
     assert hot == pytest.approx(punch, rel=0.1)
     assert cold > 0.0 and black > 0.0
+    # Zoomed on the slab's plane (x, z): the window holds the punch's face, and the punch
+    # covers its share of it.
+    window = zoom_window(scene, 293.15, 1273.15)
+    face = scene.punch.face_height
+    assert window[0] < scene.punch.centre[0] < window[1] and window[2] < face < window[3]
+    image, extent = render_force_chains(scene, 1e-3, 293.15, 1273.15, width=600, window=window)
+    hot, cold, black, punch = _colour_shares(image, extent, scene)
+    assert hot == pytest.approx(punch, rel=0.1)
 
 
 def test_bad_run_directories_are_input_errors(tmp_path, capsys, run):

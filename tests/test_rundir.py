@@ -119,7 +119,7 @@ def test_force_on_a_directory_without_manifest_removes_the_known_outputs(tmp_pat
     (root / "state" / "kept.h5").write_text("mine")
     RunDirectory(root, case, force=True).close()
     assert _files(root) - _listed(root) == {MANIFEST, "README", "state/kept.h5"}
-    assert not (root / "metrics.json").exists() and not (root / "report/index.html").exists()
+    assert not (root / "metrics.json").exists() and not (root / "report").exists()
 
 
 def test_a_hand_edited_manifest_cannot_make_force_delete_outside(tmp_path, case):
