@@ -44,6 +44,17 @@ The identity ∫_part h dA = ΣH holds for the raw field. The correction raises 
 coefficients on purpose (by the continuum's half-cell resistance it removes);
 :meth:`BoundaryField.summary` reports ∫h / ΣH after it.
 
+**Measured** (the flagship bed, convection off, coarse-grained relative L2 and punch heat
+FEM/DEM, elements of 2 d): with the Hertz law and the held punch at ℓ/d ≈ 13 (three
+contacts conduct), the uniform coefficient gives 0.35 and 1.16, this field 0.16 and 1.08
+(0.14 and 1.05 with elements of d/2); with ``hertz+gas_gap`` at 1000 s 0.21/1.01 → 0.12/1.00.
+The bulk K̄ is the default because the K of the element beside the face is the kernel's
+average over the lightly loaded grains there, not the chains' the heat takes: with it r
+reaches 1.3 under the three contacts, the capped correction multiplies their ΣH by 5 and
+the punch heat is 1.16 again. Dropping the correction (``half_cell=False``) gives 0.15 and
+0.98 for Hertz but 0.87 of the punch heat for the gas gap, whose many contacts make a
+layer the correction is right for.
+
 Units: h is per area [W/(K·m²)] in 3D and per length [W/(K·m)] in 2D (where K is a sheet
 conductance [W/K]), as :class:`fem_reference.Robin` takes it.
 """

@@ -14,7 +14,12 @@ conductance [W/K], C [J/(K·m²)] and h_a [W/(K·m²)]; in 3D K is a conductivit
 [W/(m·K)], C [J/(K·m³)], h_a [W/(K·m³)]. This affine K is exact for Bravais lattices with
 uniform conductances (a square lattice of spacing d and conductance H gives K = H·I, a
 triangular one K = √3·H·I, as sheet conductances) and an upper bound for disordered
-packings, whose true conductivity :func:`virtual_conductivity` measures.
+packings, whose true conductivity :func:`virtual_conductivity` measures (the experiment,
+and K scaled to it per axis or measured per point, are in :mod:`coupling.virtual`).
+
+Boundary coefficients: :func:`boundary_conductance` spreads a part's ΣH uniformly over it
+(kept for comparison); :func:`coupling.boundary_field.boundary_field` puts each contact's
+conductance where it sits, smoothed with this module's kernel.
 
 Binning is the coarse-graining rule: ``width`` is the parameter whose effect is to be
 reported (cells of a few particle diameters smooth the fields; cells of one diameter
