@@ -255,8 +255,8 @@ def _case(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from dem.build import build_scene
+    from dem.run import Simulation
     from dem.rundir import RunDirectory
-    from dem.simulation import Simulation
 
     started = time.perf_counter()
     if args.repack:

@@ -5,7 +5,7 @@ march over the DEM's heating window (DESIGN.md, The comparison layer).
                           │  (the caller derives its continuum problem from it)
     problem ──march──▶ Marched: θ of both models at every DEM heat output
 
-:func:`run_dem` runs :class:`dem.simulation.Simulation` with a :class:`FrozenNetwork`
+:func:`run_dem` runs :class:`dem.run.Simulation` with a :class:`FrozenNetwork`
 observer, whose ``on_freeze(sim, network)`` the simulation calls right after it builds the
 frozen heat network: the scene of that moment, the particle temperatures and the per-row
 conductances are what the continuum is derived from. :func:`march` advances the FEM
@@ -29,8 +29,8 @@ from coupling.metrics import theta
 from dem.build import build_scene
 from dem.errors import RunError
 from dem.progress import Progress
+from dem.run import Simulation
 from dem.rundir import RunDirectory
-from dem.simulation import Simulation
 
 __all__ = ["DemRun", "FrozenNetwork", "Marched", "march", "run_dem"]
 
@@ -61,6 +61,11 @@ class FrozenNetwork:
     @property
     def frozen(self) -> bool:
         return self.scene is not None
+
+    def __getitem__(self, name: str):
+        # DemRun.frozen was a dict ("scene", "temperature", "conductance"); callers that
+        # index it (benchmarks/study_width.py) keep working.
+        return getattr(self, name)
 
     def on_freeze(self, sim, network) -> None:
         self.scene = sim.scene.copy()

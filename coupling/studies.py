@@ -217,8 +217,8 @@ def packed_bed_point(settings: dict, case, out: Path) -> dict:
     from dem.build import build_scene
     from dem.conductance import contact_conductance
     from dem.contacts import SPHERE_SPHERE
+    from dem.run import Simulation
     from dem.rundir import RunDirectory
-    from dem.simulation import Simulation
 
     if case is None or case.dim != 3 or case.punch is not None:
         raise InputError(

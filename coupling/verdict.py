@@ -35,6 +35,7 @@ import dataclasses
 from cases.loader import Case
 from cases.schema import CompareSpec
 from coupling.metrics import HEATED_THETA
+from coupling.regression import metric_value
 
 __all__ = ["OUTCOMES", "check_lines", "regime_line", "verdict"]
 
@@ -94,14 +95,8 @@ def _origin(case: Case, key: str) -> str:
     return f"compare.{key} = {value:g}, the case's [compare] section ({case.case.name})"
 
 
-def _value(metrics: dict, path: str):
-    from coupling.regression import metric_value
-
-    return metric_value(metrics, path)
-
-
 def _check(metrics, case, name, path, key, meaning, bound="upper") -> dict:
-    value = _value(metrics, path)
+    value = metric_value(metrics, path)
     tolerance = float(getattr(case.compare, key))
     if value is None:
         passed = False  # not computable (no heat reached anything): it cannot pass
