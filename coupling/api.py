@@ -28,7 +28,7 @@ import numpy as np
 
 import cases
 from cases import Case
-from dem.errors import InputError
+from cases.errors import InputError
 
 __all__ = [
     "RunFiles",

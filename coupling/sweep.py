@@ -82,7 +82,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError
+from cases.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError
 
 __all__ = [
     "KINDS",
@@ -465,6 +465,7 @@ def quiet(run_dir):
         # Every handler but the file's: a StreamHandler, or dem.progress's console handler.
         if not isinstance(handler, logging.FileHandler):
             run_dir.logger.removeHandler(handler)
+    run_dir.logger.propagate = False  # nor through a console handler of the "demfem" logger
     return run_dir
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem.errors import InputError
+from cases.errors import InputError
 
 __all__ = ["PUNCH_BOX", "PUNCH_CYLINDER", "BedPunch", "BedState", "bed_state", "read_bed_state"]
 

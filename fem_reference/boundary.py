@@ -29,7 +29,7 @@ from numbers import Real
 
 import numpy as np
 
-from dem.errors import InputError
+from cases.errors import InputError
 
 __all__ = [
     "Adiabatic",

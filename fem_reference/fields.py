@@ -2,7 +2,7 @@
 
 The heat model (:mod:`fem_reference.heat`) takes its coefficients as *fields*; this module
 turns each into the array a form needs and rejects physically meaningless values with an
-:class:`~dem.errors.InputError` naming the field.
+:class:`~cases.errors.InputError` naming the field.
 
 Scalar fields (capacity C, convection h_a, air temperature T_a, source s) may be given as
 
@@ -33,7 +33,7 @@ from numbers import Real
 
 import numpy as np
 
-from dem.errors import InputError
+from cases.errors import InputError
 from fem_reference.boundary import call_field
 
 __all__ = ["ScalarField", "TensorField", "conductivity_at_points", "scalar_at_points"]

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem.errors import InputError
+from cases.errors import InputError
 from fem_reference.bed import PUNCH_CYLINDER, BedState, bed_state
 from fem_reference.meshing import check_mesh_size, gmsh_session, load_mesh, write_mesh
 

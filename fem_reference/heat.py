@@ -44,7 +44,7 @@ from skfem import (
     MeshTri1,
 )
 
-from dem.errors import InputError
+from cases.errors import InputError
 from fem_reference import forms
 from fem_reference.boundary import (
     BoundaryCondition,

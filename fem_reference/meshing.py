@@ -28,7 +28,7 @@ from pathlib import Path
 
 import skfem
 
-from dem.errors import InputError
+from cases.errors import InputError
 
 __all__ = [
     "BYTES_PER_ELEMENT",

@@ -24,7 +24,7 @@ import meshio
 import numpy as np
 from meshio.xdmf import TimeSeriesWriter
 
-from dem.errors import InputError
+from cases.errors import InputError
 from fem_reference.boundary import call_field
 
 __all__ = [

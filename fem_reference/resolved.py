@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from dem.errors import InputError
+from cases.errors import InputError
 from fem_reference.boundary import ImposedTemperature, Robin
 from fem_reference.heat import HeatProblem
 from fem_reference.meshing import check_element_count, gmsh_session, load_mesh, write_mesh

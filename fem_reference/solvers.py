@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from dem.errors import InputError
+from cases.errors import InputError
 
 __all__ = ["DIRECT_LIMIT", "SINGLE_SOLVE_LIMIT", "LinearSolver", "SolverOptions"]
 

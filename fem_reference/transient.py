@@ -39,7 +39,7 @@ from numbers import Real
 import numpy as np
 import scipy.sparse as sp
 
-from dem.errors import InputError
+from cases.errors import InputError
 from fem_reference.boundary import call_field
 from fem_reference.heat import HeatProblem
 from fem_reference.solvers import LinearSolver, SolverOptions

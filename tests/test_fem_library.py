@@ -298,3 +298,21 @@ def test_a_pvd_time_series_reads_back_with_its_times_and_fields(tmp_path, order)
         series.write(1.0, {"T": fields["T"][0]})
         series.write(1.0, {"T": fields["T"][0]})
     assert len(read_pvd(tmp_path / "again.pvd")) == 1  # the first output stays readable
+
+
+def test_the_fem_reference_imports_nothing_of_the_dem():
+    # Issue 13: its errors from the bottom layer (cases.errors), DEM states through its own
+    # reader (fem_reference.bed): no import of dem anywhere, deferred imports included.
+    import ast
+    from pathlib import Path
+
+    package = Path(fem_reference.__file__).parent
+    for path in sorted(package.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            else:
+                continue
+            assert not any(n == "dem" or n.startswith("dem.") for n in names), (path.name, names)
