@@ -21,6 +21,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# The kinds and statuses are defined once, beside the kernels that compare against them.
+from dem._kernels.codes import (
+    KIND_NAMES,
+    SPHERE_PUNCH,
+    SPHERE_SPHERE,
+    SPHERE_WALL,
+    STATUS_NAMES,
+    STATUS_NO_CONTACT,
+    STATUS_SLIP,
+    STATUS_STICK,
+)
+
 __all__ = [
     "KIND_NAMES",
     "SPHERE_PUNCH",
@@ -32,16 +44,6 @@ __all__ = [
     "STATUS_STICK",
     "CandidateTable",
 ]
-
-SPHERE_SPHERE = 0
-SPHERE_WALL = 1
-SPHERE_PUNCH = 2
-KIND_NAMES = ("sphere-sphere", "sphere-wall", "sphere-punch")
-
-STATUS_NO_CONTACT = 0
-STATUS_STICK = 1
-STATUS_SLIP = 2
-STATUS_NAMES = ("no contact", "stick", "slip")
 
 
 #: The array fields of a :class:`CandidateTable`, in their declaration order.

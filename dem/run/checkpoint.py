@@ -33,6 +33,7 @@ from cases.loader import Case, load_case
 from dem.detection import Detector
 from dem.errors import InputError
 from dem.io.checkpoint import Checkpoint, read_checkpoint, write_checkpoint
+from dem.run.writers import LOG_COLUMNS
 from dem.rundir import RunDirectory, package_versions
 from dem.scene import Scene
 
@@ -45,7 +46,9 @@ __all__ = [
     "detector_state",
     "open_run",
     "restore_detector",
+    "restore_parts",
     "resume",
+    "run_state",
     "save",
 ]
 
@@ -85,6 +88,46 @@ def save(path: str | os.PathLike, scene: Scene, parts: Mapping[str, object]) -> 
     """Write the checkpoint of ``scene`` and the parts' states to ``path``, atomically."""
     meta, arrays = compose(parts)
     write_checkpoint(path, scene, meta, arrays)
+
+
+def run_state(simulation) -> dict:
+    """The state of every part of ``simulation`` (a :class:`dem.run.Simulation`) besides
+    its scene, by part (module docstring)."""
+    sim = simulation
+    return {
+        "run": sim.progress.state(),
+        "messages": sim.messages.state(),
+        "detector": detector_state(sim.detector),
+        "forces": sim.forces.state(),
+        "heat": None if sim.heat is None else sim.heat.state(),
+        "heat_outputs": sim.outputs.state(),
+        "outputs": {
+            "steps_csv": sim.steps_log.state(),
+            "heat_csv": sim.heat_log.state(),
+            "frames": sim.frames.state(),
+        },
+    }
+
+
+def restore_parts(simulation, checkpoint: Checkpoint) -> Detector:
+    """Restore every part of ``simulation`` from ``checkpoint`` (its scene is already the
+    checkpoint's) and cut its outputs back to it; returns the detector to continue with."""
+    sim = simulation
+    parts = decompose(checkpoint.meta, checkpoint.arrays)
+    sim.progress.restore(parts["run"])
+    sim.messages.restore(parts["messages"])
+    sim.forces.restore(parts["forces"])
+    sim.outputs.restore(parts["heat_outputs"])
+    if sim.heat is not None and parts["heat"] is not None:
+        sim.heat.restore(parts["heat"])
+    if sim.run_dir is not None:
+        writers = parts["outputs"]
+        sim.steps_log.restore(writers["steps_csv"], LOG_COLUMNS)
+        if sim.outputs.started and sim.heat is not None:
+            sim.heat_log.restore(writers["heat_csv"], sim.heat.columns())
+        sim.frames.restore(writers["frames"], sim.scene.step)
+        sim.run_dir.interrupted_path.unlink(missing_ok=True)  # a stop now undone
+    return restore_detector(parts["detector"], sim.scene)
 
 
 def detector_state(detector: Detector) -> dict:

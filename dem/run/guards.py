@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cases.loader import Case
+from dem.contacts import KIND_NAMES
 from dem.nscd import StepReport
 from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
 from dem.scene import Scene
@@ -143,7 +144,7 @@ def _overlap(scene: Scene, report: StepReport, limits: Limits) -> str | None:
     worst = int(np.argmin(table.gap))
     return (
         f"candidate {table.candidate[worst]} and antagonist {table.antagonist[worst]} "
-        f"(kind {table.kind[worst]}) overlap by {-report.min_gap:.3g} m, more than "
+        f"({KIND_NAMES[table.kind[worst]]}) overlap by {-report.min_gap:.3g} m, more than "
         f"mechanics.max_overlap × R_min = {limits.max_overlap:.3g} m (lower "
         "mechanics.dt or raise mechanics.overlap_correction; docs/stress.md)"
     )

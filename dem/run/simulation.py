@@ -558,39 +558,13 @@ class Simulation:
         return path
 
     def state(self) -> dict:
-        """The state of every part of the run besides the scene (:mod:`dem.run.checkpoint`)."""
-        return {
-            "run": self.progress.state(),
-            "messages": self.messages.state(),
-            "detector": checkpoints.detector_state(self.detector),
-            "forces": self.forces.state(),
-            "heat": None if self.heat is None else self.heat.state(),
-            "heat_outputs": self.outputs.state(),
-            "outputs": {
-                "steps_csv": self.steps_log.state(),
-                "heat_csv": self.heat_log.state(),
-                "frames": self.frames.state(),
-            },
-        }
+        """The state of every part of the run besides the scene
+        (:func:`dem.run.checkpoint.run_state`)."""
+        return checkpoints.run_state(self)
 
     def _restore(self, checkpoint: Checkpoint) -> None:
-        """Take up the run where ``checkpoint`` left it (the scene is already its scene),
-        each part from its state; the outputs are cut back to the checkpoint."""
-        parts = checkpoints.decompose(checkpoint.meta, checkpoint.arrays)
-        self.progress.restore(parts["run"])
-        self.messages.restore(parts["messages"])
-        self.detector = checkpoints.restore_detector(parts["detector"], self.scene)
-        self.forces.restore(parts["forces"])
-        self.outputs.restore(parts["heat_outputs"])
-        if self.heat is not None and parts["heat"] is not None:
-            self.heat.restore(parts["heat"])
-        if self.run_dir is not None:
-            writers = parts["outputs"]
-            self.steps_log.restore(writers["steps_csv"], LOG_COLUMNS)
-            if self.outputs.started and self.heat is not None:
-                self.heat_log.restore(writers["heat_csv"], self.heat.columns())
-            self.frames.restore(writers["frames"], self.scene.step)
-            self.run_dir.interrupted_path.unlink(missing_ok=True)  # a stop now undone
+        """Take up the run where ``checkpoint`` left it (the scene is already its scene)."""
+        self.detector = checkpoints.restore_parts(self, checkpoint)
         loop = self.progress.loop
         self.messages.resumed(
             self.run_dir.checkpoint_path if self.run_dir is not None else "a checkpoint",
@@ -640,8 +614,3 @@ class Simulation:
     def _warn(self, message: str, *args) -> None:
         if self.log is not None:
             self.log.warning(message, *args)
-
-    def _snapshot(self) -> Scene:
-        # Kept for coupling/compare.py until it captures the freeze with an on_freeze
-        # observer and Scene.copy(); nothing in dem/ calls it.
-        return self.scene.copy()
