@@ -399,3 +399,15 @@ def test_no_renderer_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(figures.ctypes.util, "find_library", lambda name: None)
     with pytest.raises(RunError, match="libegl1"):
         figures._check_renderer()
+
+
+def test_malformed_metrics_are_one_line_and_a_null_verdict_is_recomputed(run, tmp_path, capsys):
+    target = _copy(run, tmp_path)
+    metrics = json.loads((target / "metrics.json").read_text())
+    (target / "metrics.json").write_text(json.dumps({**metrics, "per_time": 5}))
+    assert _with_report(["report", str(target)]) == EXIT_INPUT_ERROR
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "per_time" in err and "Traceback" not in err
+    (target / "metrics.json").write_text(json.dumps({**metrics, "verdict": None}))
+    result = run_verdict(load_run(target))
+    assert result["recomputed"] and result["outcome"] in ("pass", "fail", "outside")
