@@ -99,21 +99,21 @@ def test_nothing_but_plain_lines_off_a_terminal(monkeypatch):
 
 
 def test_the_eta_counts_the_stepping_rate_not_the_compilation():
-    # The first two steps compile (0.5 s and 0.3 s here; a minute with an empty numba
-    # cache), then 20 ms steps. The estimate for the 20 steps left is their stepping time,
-    # ~0.4 s, not elapsed × 20/30 ≥ 1.1 s (the "≤12 h 35 min for a 30 s run").
-    progress = Progress("loop", 50, "steps", stream=io.StringIO())
+    # The first two steps compile (0.5 s each here; a minute with an empty numba cache),
+    # then 10 ms steps. The estimate for the 40 steps left is their stepping time, ~0.4 s,
+    # not elapsed × 40/30 ≥ 1.7 s (the "≤12 h 35 min for a 30 s run").
+    progress = Progress("loop", 70, "steps", stream=io.StringIO())
     time.sleep(0.5)
     progress.update(1)
-    time.sleep(0.3)
+    time.sleep(0.5)
     progress.update(2)
     for k in range(3, 31):
-        time.sleep(0.02)
+        time.sleep(0.01)
         progress.update(k)
     eta = progress.eta()
-    # sleep() waits at least its time: ≥ 20·20 ms; under the 0.8 s of compilation on any
-    # machine that does not stall for 0.4 s within 28 sleeps of 20 ms.
-    assert 0.4 <= eta < 0.8
+    # sleep() waits at least its time: ≥ 40·10 ms; < 1.2 s unless the 10 ms sleeps take
+    # 30 ms on average (a machine stalled far beyond its usual load).
+    assert 0.4 <= eta < 1.2
 
 
 def test_eta_before_a_second_update_scales_the_elapsed_time():
