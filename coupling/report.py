@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dem.errors import InputError
-from dem.rundir import check_one_run, record_files
+from dem.rundir import check_one_run, read_manifest, record_files
 
 __all__ = [
     "RunData",
@@ -157,6 +157,11 @@ def load_run(run_dir: str | Path) -> RunData:
                          ("mechanics", "dt")):  # fmt: skip
         if key not in case.get(section, {}):
             raise InputError(f"{path / 'case.toml'}:{section}.{key}", None, "missing")
+    manifest = read_manifest(path)
+    if manifest is not None and not (path / "metrics.json").is_file():
+        raise InputError(str(path / "metrics.json"), None,
+                         f"missing: the directory holds run {manifest['run_id']} "
+                         f"(`{manifest.get('command')}`), which is not a comparison")  # fmt: skip
     metrics = _read_json(path / "metrics.json")
     for key, kind in (("per_time", list), ("final", dict)):
         if not isinstance(metrics.get(key), kind):
