@@ -7,8 +7,8 @@ On a terminal it is one live line on standard error, drawn with ``rich``::
 and log lines printed while it is shown go *above* it: the log's console handler
 (:func:`progress_logging_handler`) writes through the same console as the bar
 (:func:`console`), which ends the bar's line, prints the message and draws the bar again
-below it. Output to ``sys.stdout`` and ``sys.stderr`` while a bar is shown (a ``print``)
-is routed the same way. So no line overwrites another.
+below it. Output to ``sys.stderr``, and to ``sys.stdout`` when that is a terminal too,
+while a bar is shown (a ``print``) is routed the same way. So no line overwrites another.
 
 Elsewhere (a log file, a pipe, CI, a Dask worker) it draws nothing: the run's log already
 gets a progress line every ``run.progress_interval`` seconds, and :meth:`Progress.eta`
@@ -31,6 +31,7 @@ from __future__ import annotations
 import atexit
 import logging
 import os
+import sys
 import time
 from collections import deque
 from typing import TextIO
@@ -62,6 +63,10 @@ def console() -> Console:
     if _CONSOLE is None:
         _CONSOLE = Console(stderr=True, markup=False, highlight=False, emoji=False)
     return _CONSOLE
+
+
+def _is_terminal(stream) -> bool:
+    return bool(getattr(stream, "isatty", lambda: False)())
 
 
 def _interactive(target: Console) -> bool:
@@ -214,7 +219,9 @@ class Progress:
             auto_refresh=True,
             refresh_per_second=_REFRESH_PER_SECOND,
             transient=False,
-            redirect_stdout=True,
+            # print() to a terminal goes above the bar; stdout redirected to a file stays
+            # in that file (routing it through the bar's console would send it to stderr).
+            redirect_stdout=_is_terminal(sys.stdout),
             redirect_stderr=True,
         )
         try:
