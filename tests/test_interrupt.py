@@ -50,6 +50,7 @@ def test_ctrl_c_stops_after_the_step_and_leaves_the_directory_consistent(monkeyp
     simulation.run_dir.close()
     # The step the signal arrived in was finished, and the run stopped right after it.
     assert simulation.scene.step == stop and simulation.where[1] == "punching"
+    assert simulation.stopped_by == signal.SIGINT  # which signal: the exit code's choice
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler put back
     assert_consistent(path, stop)
     interrupted = read_state(path / "state" / "interrupted.h5")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -164,6 +165,10 @@ class Simulation:
     @property
     def where(self) -> tuple[str, str | None, int]:  # (stage, loop's phase or None, its steps)
         return self.progress.where
+
+    @property
+    def stopped_by(self) -> signal.Signals | None:  # the signal that stopped the run, if any
+        return self._stop.signal
 
     @classmethod
     def resume(cls, directory: str | os.PathLike, case: Case | None = None) -> Simulation:
