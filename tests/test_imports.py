@@ -84,6 +84,36 @@ def test_no_import_cycle_between_the_packages():
         pytest.fail("import cycle " + " -> ".join(cycle) + "\n" + "\n".join(edges))
 
 
+def module_graph(packages: tuple[str, ...]) -> dict[str, set[str]]:
+    """module -> the modules of ``packages`` it imports at module level (the imports run
+    when it is imported). ``from package import name`` is an edge to ``package.name`` when
+    that is a module (a submodule, not the package's ``__init__``)."""
+    files = {}
+    for package in packages:
+        for path in (ROOT / package).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph: dict[str, set[str]] = {}
+    for name, path in files.items():
+        targets: set[str] = set()
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            if isinstance(node, ast.Import):
+                targets |= {alias.name for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                for alias in node.names:
+                    sub = f"{node.module}.{alias.name}"
+                    targets.add(sub if sub in files else node.module)
+        graph[name] = {target for target in targets if target in files and target != name}
+    return graph
+
+
+def test_no_module_level_import_cycle_in_the_case_layer_and_the_dem():
+    # Within a package too: a module-level cycle makes the import order matter (a name
+    # missing from a half-imported module).
+    graph = module_graph(("cases", "dem"))
+    assert find_cycle({name: dict.fromkeys(targets) for name, targets in graph.items()}) is None
+
+
 def test_the_case_layer_imports_no_other_package():
     # cases/ is the bottom: the errors (cases.errors) and the lattice geometry the loader
     # needs (cases.lattice) live there, so loading a case never imports the DEM.
