@@ -20,7 +20,9 @@ The first steps of a loop are where numba compiles (seconds to minutes with an e
 cache; a loop's first step compiles the step, its second what only a second step runs),
 and a rate that counted them would promise hours for a minute's run; the half-window
 also follows a step cost that drifts (the punch meeting more contacts). Before there is
-such a rate the whole elapsed time is used, ``elapsed · (total − done) / (done − start)``.
+such a rate :meth:`Progress.eta` uses the whole elapsed time,
+``elapsed · (total − done) / (done − start)``, and the bar and the log lines show
+``ETA --``.
 The estimate is honest for loops of steady cost (the heating, the FEM march) and an upper
 bound for a phase that may stop early (a bed coming to rest before its time limit), which
 the bar says by prefixing ``≤``.
@@ -165,7 +167,7 @@ class Progress:
             return None
         now = time.perf_counter()
         samples = self._samples
-        if samples and now - self._first_sample >= _SAMPLE:
+        if self._measured(now):
             horizon = now - 0.5 * (now - self._first_sample)
             while len(samples) > 1 and samples[1][0] <= horizon:
                 samples.popleft()  # the horizon only moves forward: older samples are done
@@ -174,6 +176,11 @@ class Progress:
                 return (self.done - before) / (now - then)
         elapsed = now - self.started
         return (self.done - self.start) / elapsed if elapsed > 0 else None
+
+    def _measured(self, now: float) -> bool:
+        """Whether the stepping rate after the first update is measured (samples over at
+        least _SAMPLE s of wall time)."""
+        return bool(self._samples) and now - self._first_sample >= _SAMPLE
 
     def eta(self) -> float | None:
         """Estimated wall time to go [s]; None before anything is done."""
@@ -186,7 +193,12 @@ class Progress:
         return None if not rate else left / rate
 
     def eta_text(self) -> str:
-        eta = self.eta()
+        """``ETA 42 s`` (``ETA ≤42 s`` for a loop that may stop early); ``ETA --`` until the
+        stepping rate is measured: the whole-elapsed fallback of :meth:`eta` counts the
+        compilation of the first steps, and shown beside them it read "≤57 h 36 min" for
+        a loop of a minute."""
+        measured = self._measured(time.perf_counter()) or self.done >= self.total
+        eta = self.eta() if measured else None
         if eta is None:
             return "ETA --"
         return f"ETA {'≤' if self.may_stop_early else ''}{format_seconds(eta)}"

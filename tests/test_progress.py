@@ -151,3 +151,20 @@ def test_format_seconds():
     assert format_seconds(42.2) == "42 s"
     assert format_seconds(185) == "3 min 05 s"
     assert format_seconds(3720) == "1 h 02 min"
+
+
+def test_the_text_shows_no_estimate_before_the_stepping_rate_is_measured():
+    # After the first update only, the fallback would count the compile time: a recording
+    # with an empty numba cache showed "0.001/2 s  elapsed 1 min 43 s  ETA ≤57 h 36 min".
+    progress = Progress("punching", 2.0, "s", may_stop_early=True, stream=io.StringIO())
+    time.sleep(0.3)  # the compilation
+    progress.update(0.001)
+    assert progress.eta() is not None and progress.eta_text() == "ETA --"
+    progress.update(0.002)
+    assert progress.eta_text() == "ETA --"  # the rate needs 0.25 s of steps after that
+    time.sleep(0.3)
+    progress.update(0.5)
+    # 0.498 s in 0.3 s: 1.5 s left take ~0.9 s — not the 3 s the compile would add.
+    assert progress.eta_text().startswith("ETA ≤") and progress.eta() < 2.0
+    progress.update(2.0)
+    assert progress.eta_text() == "ETA ≤0 s"
