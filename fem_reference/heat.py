@@ -269,9 +269,10 @@ class HeatProblem:
 
     def boundary_load(self, name: str, time: float) -> np.ndarray:
         """The load vector (n_dofs,) [W] of a Robin or flux part at ``time``: ∫ H T_r φ_i or
-        ∫ q φ_i. A number scales the part's assembled vector; a function f(x, t) is
-        evaluated at the facet quadrature points and assembled (kept for the last time
-        asked: a step asks for it twice, for F and for the heat flows)."""
+        ∫ q φ_i. A number — or a function returning one value, uniform in space — scales
+        the part's assembled vector; a function varying in space is evaluated at the facet
+        quadrature points and assembled (kept for the last time asked: a step asks for it
+        twice, for F and for the heat flows)."""
         condition = self.conditions[name]
         robin = isinstance(condition, Robin)
         value = condition.temperature if robin else condition.flux
@@ -284,6 +285,8 @@ class HeatProblem:
             facet_basis = self.facet_bases[name]
             points = facet_basis.global_coordinates().get(0)  # (d, n_facets, n_points)
             density = evaluate(value, points, time, field)
+            if density.size and not any(density.strides):  # f returned one value: uniform
+                return float(density.flat[0]) * vector
             if robin:
                 density = self._robin_conductance[name] * density
             stale = [k for k in self._boundary_loads if k[0] == name]

@@ -286,7 +286,7 @@ def test_a_pvd_time_series_reads_back_with_its_times_and_fields(tmp_path, order)
     path = write_time_series(tmp_path / "fem.pvd", problem, times, fields)
     entries = read_pvd(path)
     assert [time for time, _ in entries] == times  # repr round trip: the same floats
-    for k, (time, file) in enumerate(entries):
+    for time, file in entries:
         mesh = meshio.read(file)
         # Linear cells: P1 nodes themselves, P2 on the mesh refined once (exact at the new
         # vertices, so a linear field is exact there).
@@ -316,3 +316,15 @@ def test_the_fem_reference_imports_nothing_of_the_dem():
             else:
                 continue
             assert not any(n == "dem" or n.startswith("dem.") for n in names), (path.name, names)
+
+
+def test_a_function_uniform_in_space_scales_the_assembled_vector_exactly():
+    # f(x, t) returning one number (the DEM's reservoir schedule) gives the same load as
+    # that number, bit for bit, without a facet assembly per step.
+    uniform = HeatProblem(
+        plate(), 1.0, boundary_conditions={"top": Robin(3.0, lambda x, t: 5.0 + t)}
+    )
+    number = HeatProblem(plate(), 1.0, boundary_conditions={"top": Robin(3.0, 7.0)})
+    np.testing.assert_array_equal(
+        uniform.boundary_load("top", 2.0), number.boundary_load("top", 0.0)
+    )
