@@ -587,7 +587,7 @@ class Simulation:
         try:
             self.frames.seal()
             keep_interrupted_state(
-                self.run_dir, self._clean, self.write_checkpoint, self._warn,
+                self.run_dir, self._clean, self.write_checkpoint, self.messages.warn,
                 self.scene.time, self.scene.step, self.progress.where_text(),
             )  # fmt: skip
         finally:
