@@ -54,9 +54,22 @@ python_setup() {
   fi
 }
 
+# Compile the numba kernels into NUMBA_CACHE_DIR once (dem/_kernels/warm.py, about a
+# minute from an empty cache), so the first run loads them instead of compiling them;
+# redone when a kernel source is newer than the stamp.
+warm_kernels() {
+  local stamp="$NUMBA_CACHE_DIR/.demfem-warm"
+  if [ ! -f "$stamp" ] || [ -n "$(find dem -name '*.py' -newer "$stamp" -print -quit)" ]; then
+    echo "tasks.sh: compiling the numba kernels into $NUMBA_CACHE_DIR (about a minute the first time)"
+    "$VENV/bin/python" -m dem._kernels.warm
+    mkdir -p "$NUMBA_CACHE_DIR" && touch "$stamp"
+  fi
+}
+
 setup() {
   system_setup
   python_setup
+  warm_kernels
 }
 
 task=${1:-}

@@ -70,81 +70,92 @@ def _project_cone_2d(rn, rt, mu):
 
 
 @njit(**JIT)
-def _contact_2d(
-    alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
-    inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status, relaxation,
+def _sweep_2d(
+    order, first, last, backward, kind, candidate, antagonist, frame, w_n, w_t, shift,
+    friction, radius, inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity,
+    impulse, status, relaxation,
 ):  # fmt: skip
-    """Update contact α in 2D (t = (−n_y, n_x), so n × t = 1); returns (change², size²).
+    """Update the contacts ``order[first:last]`` in turn (backwards when ``backward``), in
+    2D (t = (−n_y, n_x), so n × t = 1); returns (Σ change², Σ size²).
 
     Local velocity: u_n = Δv·n, u_t = Δv·t − (R_i ω_i + R_j ω_j); an impulse increment
     (d_n, d_t) changes v_i by P/m_i, ω_i by −R_i d_t/I_i (and the opposite on j)."""
-    k = kind[alpha]
-    if k == SPHERE_PUNCH and punch_inv_mass > 0.0:
-        return _general_contact(
-            alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-            inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-        )  # fmt: skip
-    i = candidate[alpha]
-    nx = frame[alpha, 0, 0]
-    ny = frame[alpha, 0, 1]
-    r_i = radius[i]
-    dvx = velocity[i, 0]
-    dvy = velocity[i, 1]
-    omega = r_i * spin[i, 0]
-    j = antagonist[alpha]
-    if k == SPHERE_SPHERE:
-        r_j = radius[j]
-        dvx -= velocity[j, 0]
-        dvy -= velocity[j, 1]
-        omega += r_j * spin[j, 0]
-    elif k == SPHERE_PUNCH:
-        dvx -= punch_velocity[0]
-        dvy -= punch_velocity[1]
-    u_n = dvx * nx + dvy * ny
-    u_t = -dvx * ny + dvy * nx - omega
-    wn = w_n[alpha]
-    wt = w_t[alpha]
-    rn_old = impulse[alpha, 0]
-    rt_old = impulse[alpha, 1]
-    b_n = u_n - wn * rn_old + shift[alpha]
-    b_t = u_t - wt * rt_old
-    # The exact local solution (solve_diagonal_exact, written out for d = 2).
-    if b_n >= 0.0:
-        rn = 0.0
-        rt = 0.0
-        code = STATUS_NO_CONTACT
-    else:
-        rn = -b_n / wn
-        limit = friction[alpha] * rn
-        rt = -b_t / wt
-        if abs(rt) <= limit:
-            code = STATUS_STICK
+    change = 0.0
+    size = 0.0
+    for s in range(last - first):
+        alpha = order[last - 1 - s] if backward else order[first + s]
+        k = kind[alpha]
+        if k == SPHERE_PUNCH and punch_inv_mass > 0.0:
+            c, z = _general_contact(
+                alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
+                inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
+            )  # fmt: skip
+            change += c
+            size += z
+            continue
+        i = candidate[alpha]
+        nx = frame[alpha, 0, 0]
+        ny = frame[alpha, 0, 1]
+        r_i = radius[i]
+        dvx = velocity[i, 0]
+        dvy = velocity[i, 1]
+        omega = r_i * spin[i, 0]
+        j = antagonist[alpha]
+        if k == SPHERE_SPHERE:
+            r_j = radius[j]
+            dvx -= velocity[j, 0]
+            dvy -= velocity[j, 1]
+            omega += r_j * spin[j, 0]
+        elif k == SPHERE_PUNCH:
+            dvx -= punch_velocity[0]
+            dvy -= punch_velocity[1]
+        u_n = dvx * nx + dvy * ny
+        u_t = -dvx * ny + dvy * nx - omega
+        wn = w_n[alpha]
+        wt = w_t[alpha]
+        rn_old = impulse[alpha, 0]
+        rt_old = impulse[alpha, 1]
+        b_n = u_n - wn * rn_old + shift[alpha]
+        b_t = u_t - wt * rt_old
+        # The exact local solution (solve_diagonal_exact, written out for d = 2).
+        if b_n >= 0.0:
+            rn = 0.0
+            rt = 0.0
+            code = STATUS_NO_CONTACT
         else:
-            rt = -limit if b_t > 0.0 else limit
-            code = STATUS_SLIP
-    if relaxation != 1.0:
-        rn, rt, code = _project_cone_2d(
-            relaxation * rn + (1.0 - relaxation) * rn_old,
-            relaxation * rt + (1.0 - relaxation) * rt_old,
-            friction[alpha],
-        )
-    status[alpha] = code
-    d_n = rn - rn_old
-    d_t = rt - rt_old
-    impulse[alpha, 0] = rn
-    impulse[alpha, 1] = rt
-    if d_n == 0.0 and d_t == 0.0:
-        return 0.0, rn * rn + rt * rt
-    px = d_n * nx - d_t * ny
-    py = d_n * ny + d_t * nx
-    velocity[i, 0] += inv_mass[i] * px
-    velocity[i, 1] += inv_mass[i] * py
-    spin[i, 0] -= r_i * inv_inertia[i] * d_t
-    if k == SPHERE_SPHERE:
-        velocity[j, 0] -= inv_mass[j] * px
-        velocity[j, 1] -= inv_mass[j] * py
-        spin[j, 0] -= radius[j] * inv_inertia[j] * d_t
-    return d_n * d_n + d_t * d_t, rn * rn + rt * rt
+            rn = -b_n / wn
+            limit = friction[alpha] * rn
+            rt = -b_t / wt
+            if abs(rt) <= limit:
+                code = STATUS_STICK
+            else:
+                rt = -limit if b_t > 0.0 else limit
+                code = STATUS_SLIP
+        if relaxation != 1.0:
+            rn, rt, code = _project_cone_2d(
+                relaxation * rn + (1.0 - relaxation) * rn_old,
+                relaxation * rt + (1.0 - relaxation) * rt_old,
+                friction[alpha],
+            )
+        status[alpha] = code
+        d_n = rn - rn_old
+        d_t = rt - rt_old
+        impulse[alpha, 0] = rn
+        impulse[alpha, 1] = rt
+        size += rn * rn + rt * rt
+        if d_n == 0.0 and d_t == 0.0:
+            continue
+        change += d_n * d_n + d_t * d_t
+        px = d_n * nx - d_t * ny
+        py = d_n * ny + d_t * nx
+        velocity[i, 0] += inv_mass[i] * px
+        velocity[i, 1] += inv_mass[i] * py
+        spin[i, 0] -= r_i * inv_inertia[i] * d_t
+        if k == SPHERE_SPHERE:
+            velocity[j, 0] -= inv_mass[j] * px
+            velocity[j, 1] -= inv_mass[j] * py
+            spin[j, 0] -= radius[j] * inv_inertia[j] * d_t
+    return change, size
 
 
 @njit(**JIT)
@@ -163,130 +174,144 @@ def _project_cone_3d(rn, r1, r2, mu):
 
 
 @njit(**JIT)
-def _contact_3d(
-    alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
-    inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status, relaxation,
+def _sweep_3d(
+    order, first, last, backward, kind, candidate, antagonist, frame, w_n, w_t, shift,
+    friction, radius, inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity,
+    impulse, status, relaxation,
 ):  # fmt: skip
-    """Update contact α in 3D (t2 = n × t1, so n × t1 = t2, n × t2 = −t1); returns
-    (change², size²).
+    """Update the contacts ``order[first:last]`` in turn (backwards when ``backward``), in
+    3D (t2 = n × t1, so n × t1 = t2, n × t2 = −t1); returns (Σ change², Σ size²).
 
     With Ω = R_i ω_i + R_j ω_j: u_n = Δv·n, u_t1 = Δv·t1 − Ω·t2, u_t2 = Δv·t2 + Ω·t1; an
     increment (d_n, d_1, d_2) changes ω_i by −R_i (d_1 t2 − d_2 t1)/I_i (and likewise j)."""
-    k = kind[alpha]
-    if k == SPHERE_PUNCH and punch_inv_mass > 0.0:
-        return _general_contact(
-            alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-            inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
-        )  # fmt: skip
-    i = candidate[alpha]
-    j = antagonist[alpha]
-    nx, ny, nz = frame[alpha, 0, 0], frame[alpha, 0, 1], frame[alpha, 0, 2]
-    ax, ay, az = frame[alpha, 1, 0], frame[alpha, 1, 1], frame[alpha, 1, 2]
-    bx, by, bz = frame[alpha, 2, 0], frame[alpha, 2, 1], frame[alpha, 2, 2]
-    r_i = radius[i]
-    dvx, dvy, dvz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
-    ox, oy, oz = r_i * spin[i, 0], r_i * spin[i, 1], r_i * spin[i, 2]
-    if k == SPHERE_SPHERE:
-        r_j = radius[j]
-        dvx -= velocity[j, 0]
-        dvy -= velocity[j, 1]
-        dvz -= velocity[j, 2]
-        ox += r_j * spin[j, 0]
-        oy += r_j * spin[j, 1]
-        oz += r_j * spin[j, 2]
-    elif k == SPHERE_PUNCH:
-        dvx -= punch_velocity[0]
-        dvy -= punch_velocity[1]
-        dvz -= punch_velocity[2]
-    u_n = dvx * nx + dvy * ny + dvz * nz
-    u_1 = dvx * ax + dvy * ay + dvz * az - (ox * bx + oy * by + oz * bz)
-    u_2 = dvx * bx + dvy * by + dvz * bz + (ox * ax + oy * ay + oz * az)
-    wn = w_n[alpha]
-    wt = w_t[alpha]
-    rn_old = impulse[alpha, 0]
-    r1_old = impulse[alpha, 1]
-    r2_old = impulse[alpha, 2]
-    b_n = u_n - wn * rn_old + shift[alpha]
-    b_1 = u_1 - wt * r1_old
-    b_2 = u_2 - wt * r2_old
-    # The exact local solution (solve_diagonal_exact, written out for d = 3).
-    if b_n >= 0.0:
-        rn = 0.0
-        r1 = 0.0
-        r2 = 0.0
-        code = STATUS_NO_CONTACT
-    else:
-        rn = -b_n / wn
-        limit = friction[alpha] * rn
-        norm_b = math.sqrt(b_1 * b_1 + b_2 * b_2)
-        if norm_b <= limit * wt:
-            r1 = -b_1 / wt
-            r2 = -b_2 / wt
-            code = STATUS_STICK
+    change = 0.0
+    size = 0.0
+    for s in range(last - first):
+        alpha = order[last - 1 - s] if backward else order[first + s]
+        k = kind[alpha]
+        if k == SPHERE_PUNCH and punch_inv_mass > 0.0:
+            c, z = _general_contact(
+                alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
+                inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status,
+            )  # fmt: skip
+            change += c
+            size += z
+            continue
+        i = candidate[alpha]
+        j = antagonist[alpha]
+        nx, ny, nz = frame[alpha, 0, 0], frame[alpha, 0, 1], frame[alpha, 0, 2]
+        ax, ay, az = frame[alpha, 1, 0], frame[alpha, 1, 1], frame[alpha, 1, 2]
+        bx, by, bz = frame[alpha, 2, 0], frame[alpha, 2, 1], frame[alpha, 2, 2]
+        r_i = radius[i]
+        dvx, dvy, dvz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
+        ox, oy, oz = r_i * spin[i, 0], r_i * spin[i, 1], r_i * spin[i, 2]
+        if k == SPHERE_SPHERE:
+            r_j = radius[j]
+            dvx -= velocity[j, 0]
+            dvy -= velocity[j, 1]
+            dvz -= velocity[j, 2]
+            ox += r_j * spin[j, 0]
+            oy += r_j * spin[j, 1]
+            oz += r_j * spin[j, 2]
+        elif k == SPHERE_PUNCH:
+            dvx -= punch_velocity[0]
+            dvy -= punch_velocity[1]
+            dvz -= punch_velocity[2]
+        u_n = dvx * nx + dvy * ny + dvz * nz
+        u_1 = dvx * ax + dvy * ay + dvz * az - (ox * bx + oy * by + oz * bz)
+        u_2 = dvx * bx + dvy * by + dvz * bz + (ox * ax + oy * ay + oz * az)
+        wn = w_n[alpha]
+        wt = w_t[alpha]
+        rn_old = impulse[alpha, 0]
+        r1_old = impulse[alpha, 1]
+        r2_old = impulse[alpha, 2]
+        b_n = u_n - wn * rn_old + shift[alpha]
+        b_1 = u_1 - wt * r1_old
+        b_2 = u_2 - wt * r2_old
+        # The exact local solution (solve_diagonal_exact, written out for d = 3).
+        if b_n >= 0.0:
+            rn = 0.0
+            r1 = 0.0
+            r2 = 0.0
+            code = STATUS_NO_CONTACT
         else:
-            scale = -limit / norm_b
-            r1 = scale * b_1
-            r2 = scale * b_2
-            code = STATUS_SLIP
-    if relaxation != 1.0:
-        rn, r1, r2, code = _project_cone_3d(
-            relaxation * rn + (1.0 - relaxation) * rn_old,
-            relaxation * r1 + (1.0 - relaxation) * r1_old,
-            relaxation * r2 + (1.0 - relaxation) * r2_old,
-            friction[alpha],
-        )
-    status[alpha] = code
-    d_n = rn - rn_old
-    d_1 = r1 - r1_old
-    d_2 = r2 - r2_old
-    impulse[alpha, 0] = rn
-    impulse[alpha, 1] = r1
-    impulse[alpha, 2] = r2
-    size = rn * rn + r1 * r1 + r2 * r2
-    if d_n == 0.0 and d_1 == 0.0 and d_2 == 0.0:
-        return 0.0, size
-    px = d_n * nx + d_1 * ax + d_2 * bx
-    py = d_n * ny + d_1 * ay + d_2 * by
-    pz = d_n * nz + d_1 * az + d_2 * bz
-    # n × P = d_1 t2 − d_2 t1
-    qx = d_1 * bx - d_2 * ax
-    qy = d_1 * by - d_2 * ay
-    qz = d_1 * bz - d_2 * az
-    m_i = inv_mass[i]
-    s_i = r_i * inv_inertia[i]
-    velocity[i, 0] += m_i * px
-    velocity[i, 1] += m_i * py
-    velocity[i, 2] += m_i * pz
-    spin[i, 0] -= s_i * qx
-    spin[i, 1] -= s_i * qy
-    spin[i, 2] -= s_i * qz
-    if k == SPHERE_SPHERE:
-        m_j = inv_mass[j]
-        s_j = radius[j] * inv_inertia[j]
-        velocity[j, 0] -= m_j * px
-        velocity[j, 1] -= m_j * py
-        velocity[j, 2] -= m_j * pz
-        spin[j, 0] -= s_j * qx
-        spin[j, 1] -= s_j * qy
-        spin[j, 2] -= s_j * qz
-    return d_n * d_n + d_1 * d_1 + d_2 * d_2, size
+            rn = -b_n / wn
+            limit = friction[alpha] * rn
+            norm_b = math.sqrt(b_1 * b_1 + b_2 * b_2)
+            if norm_b <= limit * wt:
+                r1 = -b_1 / wt
+                r2 = -b_2 / wt
+                code = STATUS_STICK
+            else:
+                scale = -limit / norm_b
+                r1 = scale * b_1
+                r2 = scale * b_2
+                code = STATUS_SLIP
+        if relaxation != 1.0:
+            rn, r1, r2, code = _project_cone_3d(
+                relaxation * rn + (1.0 - relaxation) * rn_old,
+                relaxation * r1 + (1.0 - relaxation) * r1_old,
+                relaxation * r2 + (1.0 - relaxation) * r2_old,
+                friction[alpha],
+            )
+        status[alpha] = code
+        d_n = rn - rn_old
+        d_1 = r1 - r1_old
+        d_2 = r2 - r2_old
+        impulse[alpha, 0] = rn
+        impulse[alpha, 1] = r1
+        impulse[alpha, 2] = r2
+        size += rn * rn + r1 * r1 + r2 * r2
+        if d_n == 0.0 and d_1 == 0.0 and d_2 == 0.0:
+            continue
+        change += d_n * d_n + d_1 * d_1 + d_2 * d_2
+        px = d_n * nx + d_1 * ax + d_2 * bx
+        py = d_n * ny + d_1 * ay + d_2 * by
+        pz = d_n * nz + d_1 * az + d_2 * bz
+        # n × P = d_1 t2 − d_2 t1
+        qx = d_1 * bx - d_2 * ax
+        qy = d_1 * by - d_2 * ay
+        qz = d_1 * bz - d_2 * az
+        m_i = inv_mass[i]
+        s_i = r_i * inv_inertia[i]
+        velocity[i, 0] += m_i * px
+        velocity[i, 1] += m_i * py
+        velocity[i, 2] += m_i * pz
+        spin[i, 0] -= s_i * qx
+        spin[i, 1] -= s_i * qy
+        spin[i, 2] -= s_i * qz
+        if k == SPHERE_SPHERE:
+            m_j = inv_mass[j]
+            s_j = radius[j] * inv_inertia[j]
+            velocity[j, 0] -= m_j * px
+            velocity[j, 1] -= m_j * py
+            velocity[j, 2] -= m_j * pz
+            spin[j, 0] -= s_j * qx
+            spin[j, 1] -= s_j * qy
+            spin[j, 2] -= s_j * qz
+    return change, size
 
 
 @njit(**JIT)
-def _contact(
-    alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
-    inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse, status, relaxation,
+def _sweep(
+    order, first, last, backward, kind, candidate, antagonist, frame, w_n, w_t, shift,
+    friction, radius, inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity,
+    impulse, status, relaxation,
 ):  # fmt: skip
+    """One pass over ``order[first:last]``: :func:`_sweep_2d` or :func:`_sweep_3d`.
+
+    A pass is one call: a call per contact would pass ~20 arrays each time (their
+    reference counts updated at every call), measured 5–20× the cost of the update."""
     if velocity.shape[1] == 2:
-        return _contact_2d(
-            alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-            inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse,
-            status, relaxation,
+        return _sweep_2d(
+            order, first, last, backward, kind, candidate, antagonist, frame, w_n, w_t,
+            shift, friction, radius, inv_mass, inv_inertia, punch_inv_mass, velocity, spin,
+            punch_velocity, impulse, status, relaxation,
         )  # fmt: skip
-    return _contact_3d(
-        alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-        inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse,
-        status, relaxation,
+    return _sweep_3d(
+        order, first, last, backward, kind, candidate, antagonist, frame, w_n, w_t, shift,
+        friction, radius, inv_mass, inv_inertia, punch_inv_mass, velocity, spin,
+        punch_velocity, impulse, status, relaxation,
     )  # fmt: skip
 
 
@@ -334,18 +359,12 @@ def sweep_until_change(
     n = order.shape[0]
     error = math.inf
     for sweep in range(1, max_iterations + 1):
-        change = 0.0
-        size = 0.0
         backward = symmetric and sweep % 2 == 0
-        for p in range(n):
-            alpha = order[n - 1 - p] if backward else order[p]
-            c, z = _contact(
-                alpha, kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-                inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, impulse,
-                status, relaxation,
-            )  # fmt: skip
-            change += c
-            size += z
+        change, size = _sweep(
+            order, 0, n, backward, kind, candidate, antagonist, frame, w_n, w_t, shift,
+            friction, radius, inv_mass, inv_inertia, punch_inv_mass, velocity, spin,
+            punch_velocity, impulse, status, relaxation,
+        )  # fmt: skip
         error = math.sqrt(change / size) if size > 0.0 else 0.0
         if error <= tolerance:
             return sweep, error
@@ -465,19 +484,11 @@ def sweep_coloured_until_change(
             for b in prange(blocks):
                 first = lo + (count * b) // blocks
                 last = lo + (count * (b + 1)) // blocks
-                local_change = 0.0
-                local_size = 0.0
-                for s in range(last - first):
-                    p = last - 1 - s if backward else first + s
-                    dc, dz = _contact(
-                        coloured[p], kind, candidate, antagonist, frame, w_n, w_t, shift,
-                        friction, radius, inv_mass, inv_inertia, punch_inv_mass, velocity, spin,
-                        punch_velocity, impulse, status, relaxation,
-                    )  # fmt: skip
-                    local_change += dc
-                    local_size += dz
-                block_change[b] = local_change
-                block_size[b] = local_size
+                block_change[b], block_size[b] = _sweep(
+                    coloured, first, last, backward, kind, candidate, antagonist, frame, w_n,
+                    w_t, shift, friction, radius, inv_mass, inv_inertia, punch_inv_mass,
+                    velocity, spin, punch_velocity, impulse, status, relaxation,
+                )  # fmt: skip
             for b in range(blocks):
                 change += block_change[b]
                 size += block_size[b]
