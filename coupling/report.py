@@ -504,16 +504,22 @@ def write_report(run_dir: str | Path) -> Path:
     started = time.perf_counter()
     run = load_run(run_dir)
     out = run.path / "report"
-    out.mkdir(exist_ok=True)
-    timings: dict[str, float] = {}
-    figs = _figures(run, out, timings)
-    result = run_verdict(run)
-    timings["total before writing the page"] = time.perf_counter() - started
-    index = out / "index.html"
-    partial = out / "index.html.part"
-    partial.write_text(document(run, result, figs, timings), encoding="utf-8")
-    partial.replace(index)
-    record_files(run.path, [index, *(f.path for f in figs if f.path is not None)], by="report")
+    try:
+        out.mkdir(exist_ok=True)
+        timings: dict[str, float] = {}
+        figs = _figures(run, out, timings)
+        result = run_verdict(run)
+        timings["total before writing the page"] = time.perf_counter() - started
+        index = out / "index.html"
+        partial = out / "index.html.part"
+        partial.write_text(document(run, result, figs, timings), encoding="utf-8")
+        partial.replace(index)
+        record_files(run.path, [index, *(f.path for f in figs if f.path is not None)],
+                     by="report")  # fmt: skip
+    except OSError as error:  # a read-only run directory, a full disk: one line
+        where = error.filename or out
+        raise InputError(str(where), None,
+                         f"cannot write the report ({error.strerror or error})") from None  # fmt: skip
     return index
 
 

@@ -411,3 +411,15 @@ def test_malformed_metrics_are_one_line_and_a_null_verdict_is_recomputed(run, tm
     (target / "metrics.json").write_text(json.dumps({**metrics, "verdict": None}))
     result = run_verdict(load_run(target))
     assert result["recomputed"] and result["outcome"] in ("pass", "fail", "outside")
+
+
+def test_a_report_that_cannot_be_written_is_one_line(run, tmp_path, monkeypatch, capsys):
+    target = _copy(run, tmp_path)
+
+    def refuse(self, *args, **kwargs):  # what mkdir does in a read-only directory
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(type(target), "mkdir", refuse)
+    assert _with_report(["report", str(target)]) == EXIT_INPUT_ERROR
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Permission denied" in err and "Traceback" not in err
