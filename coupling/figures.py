@@ -323,11 +323,21 @@ def _fem_section(vtu: Path, scene) -> tuple[np.ndarray, np.ndarray, dict[str, np
     return np.asarray(mesh.points)[:, axes], np.asarray(triangles), data
 
 
-def _outline(triangles: np.ndarray) -> np.ndarray:
-    """The boundary edges (k, 2) of a triangulation: those of one triangle only."""
-    edges = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    unique, count = np.unique(edges, axis=0, return_counts=True)
-    return unique[count == 1]
+def _outline(vtu: Path, scene, points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """The domain's outline as segments (k, 2, 2) [m] in the figure's plane: in 2D the
+    edges of one triangle only; in 3D the section of the mesh's outer surface (a section's
+    triangles do not conform, so its edges of one triangle are not all on the outline)."""
+    if scene.dim == 2:
+        edges = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        unique, count = np.unique(edges, axis=0, return_counts=True)
+        return points[unique[count == 1]]
+    import pyvista as pv
+
+    centre = scene.punch.centre if scene.punch is not None else scene.box / 2
+    surface = pv.read(vtu).extract_surface(algorithm="dataset_surface")
+    section = surface.slice(normal="y", origin=tuple(centre))
+    lines = np.asarray(section.lines).reshape(-1, 3)[:, 1:] if section.n_lines else []
+    return np.asarray(section.points)[:, [0, 2]][np.asarray(lines, int)].reshape(-1, 2, 2)
 
 
 def _fem_panels(
@@ -363,7 +373,7 @@ def _fem_panels(
     label = "θ_FEM − θ_DEM (DEM coarse-grained to the nodes)  [1]"
     fig.colorbar(shown, ax=axes[1], orientation=bar,
                  label="θ_FEM − θ_DEM [1]" if bar == "vertical" else label)  # fmt: skip
-    edges = mm[_outline(triangles)]
+    edges = 1e3 * _outline(vtu, scene, points, triangles)
     for ax, title in zip(axes, ("FEM θ", "error"), strict=True):
         ax.add_collection(LineCollection(edges, colors="dimgray", linewidths=0.8))
         ax.set_aspect("equal")

@@ -213,11 +213,9 @@ def run_verdict(run: RunData) -> dict:
     except InputError as error:  # a case from another version of the workbench
         return {"outcome": None, "summary": f"no verdict: the case does not load ({error})",
                 "checks": [], "regime": None, "recomputed": True}  # fmt: skip
-    try:
-        from coupling.verdict import verdict
-    except ImportError:  # before coupling.verdict: the comparison's own (pass / fail)
-        from coupling.compare import verdict
-    return {**_upgrade(verdict(run.metrics, case)), "recomputed": True}
+    from coupling.verdict import verdict
+
+    return {**verdict(run.metrics, case), "recomputed": True}
 
 
 def verdict(run: RunData) -> dict:
@@ -246,13 +244,10 @@ def unit_of(metrics: dict, path: str, dim: int = 2) -> str:
     """The unit of the metric at the dotted ``path``: from the run's ``units`` table (exact
     key first, then the most specific ``*`` pattern), else the workbench's own table."""
     units = metrics.get("units")
-    if not isinstance(units, dict):
-        try:
-            from coupling.metrics import units_table
-        except ImportError:
-            units = {}
-        else:
-            units = units_table(dim)
+    if not isinstance(units, dict):  # metrics written before they carried units
+        from coupling.metrics import units_table
+
+        units = units_table(dim)
     if path in units:
         return units[path]
     matches = [key for key in units if fnmatch.fnmatchcase(path, key)]

@@ -103,12 +103,9 @@ def _regime_text(regime: dict | None, run: RunData, summary: str = "") -> str:
     if regime is None:
         return ("" if run.has_punch else
                 "A lattice: the whole slab heats, so no scale-separation threshold applies.")  # fmt: skip
-    try:
-        from coupling.verdict import regime_line
-    except ImportError:
-        line = regime.get("reason", "")
-    else:
-        line = regime_line(regime).removeprefix("regime: ")
+    from coupling.verdict import regime_line
+
+    line = regime_line(regime).removeprefix("regime: ")
     reason = str(regime.get("reason", ""))
     if reason.partition(": ")[2] in summary:  # the verdict's summary gave it already
         reason = ""

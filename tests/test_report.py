@@ -91,7 +91,8 @@ def test_one_verdict_whatever_the_report_would_have_said(run, monkeypatch):
     """The issue's case: relative L2 0.9 at the centres, 0.1 coarse-grained, tolerance 0.5.
     The report shows what metrics.json says, and recomputes, for a run without a verdict,
     exactly what coupling.verdict gives — there is no second verdict in the report."""
-    verdict_module = pytest.importorskip("coupling.verdict")
+    from coupling import verdict as verdict_module
+
     data = load_run(run)
     case = load_case(run / "case.toml", ["compare.relative_l2=0.5"])
     metrics = copy.deepcopy(data.metrics)
@@ -136,7 +137,6 @@ def test_the_three_outcomes_read_differently(run, outcome):
 
 
 def test_the_tables_give_every_number_its_unit(run):
-    pytest.importorskip("coupling.metrics")  # the units table the comparison writes
     text = (run / "report" / "index.html").read_text(encoding="utf-8")
     checks = _section(text, 'id="metrics-table"', "</table>")
     assert "<th>unit</th>" in checks
