@@ -3,6 +3,7 @@ with dict overrides and the smoke size; the install the suite ran with is the de
 
 from __future__ import annotations
 
+import csv
 import re
 import tomllib
 from pathlib import Path
@@ -27,6 +28,18 @@ def test_the_worked_example_of_docs_api_md_runs(tmp_path, monkeypatch, capsys):
     assert "τ = " in out and "lattice: relative L2" in out
     assert (tmp_path / "runs" / "two_spheres" / "heat.csv").is_file()
     assert (tmp_path / "runs" / "lattice" / "metrics.json").is_file()
+    # Every CSV the two runs wrote: unique column names, and a column with one number in
+    # it holds only numbers (or nothing): what pandas and the csv module read as numbers.
+    tables = sorted((tmp_path / "runs").rglob("*.csv"))
+    assert {t.name for t in tables} >= {"heat.csv", "steps.csv"}
+    for table in tables:
+        with open(table, newline="", encoding="utf-8") as handle:
+            header, *rows = list(csv.reader(handle))
+        assert len(set(header)) == len(header), (table, header)
+        columns = list(zip(*rows, strict=True)) if rows else [()] * len(header)
+        for column, cells in zip(header, columns, strict=True):
+            numbers = [_is_number(cell) for cell in cells if cell != ""]
+            assert all(numbers) or not any(numbers), (table, column, cells[:3])
 
 
 def test_a_case_by_name_with_dict_overrides_and_smoke_is_the_command_lines_case():
@@ -74,3 +87,11 @@ def test_every_dependency_is_pinned_in_constraints_at_its_lower_bound():
         requirement = Requirement(text)
         lower = [s.version for s in requirement.specifier if s.operator == ">="]
         assert lower == [pins[canonicalize_name(requirement.name)]], text
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
