@@ -158,7 +158,9 @@ def test_progress_lines_give_the_estimated_time_to_go(tmp_path):
     lines = (run_dir.path / "run.log").read_text().splitlines()
     deposition = [line for line in lines if " deposition: t = " in line]
     heating = [line for line in lines if " heating (frozen): t = " in line]
-    assert deposition and all("; ETA ≤" in line for line in deposition)
+    # "ETA --" until the bar has measured its rate (dem.progress: 0.25 s of steps).
+    assert deposition and all("; ETA " in line for line in deposition)
+    assert all("; ETA ≤" in line for line in deposition if not line.endswith("; ETA --"))
     assert heating and all("; ETA " in line and "≤" not in line for line in heating)
 
 
