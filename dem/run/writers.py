@@ -69,10 +69,11 @@ class CsvWriter:
         return {"bytes": self._log.path.stat().st_size}
 
     def restore(self, state: dict, columns: tuple[str, ...]) -> None:
-        """Cut the file back to ``state`` and continue it (nothing when it was not open)."""
-        if state["bytes"] is None or self.path is None:
+        """Cut the file back to ``state`` (when it was open then) and continue it."""
+        if self.path is None:
             return
-        self.truncate_to(state["bytes"])
+        if state["bytes"] is not None:
+            self.truncate_to(state["bytes"])
         self.open(columns, append=True)
 
     def truncate_to(self, size: int) -> None:
