@@ -17,7 +17,9 @@ wall and CPU time, the bed's height at the end; and its **accuracy** against a
 tight-tolerance reference on common states: at a few steps of the baseline run the state
 is saved, each variant solves the next step from it, and the velocities are compared with
 those of a solve to tolerance 1e-9 (from the same state, table order). The error is
-reported as the position error it leaves in one step, max |v − v_ref| Δt / R (rms beside).
+reported as the position error it leaves in one step, max |v − v_ref| Δt / R_min (rms
+beside). ``--scene punch_3d`` runs the same on the deposition of ``punch_3d``, ``--scene
+punch_2d`` on the flagship's punching from its committed bed (heat off, punch driven).
 """
 
 from __future__ import annotations
@@ -41,13 +43,14 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from common import append_results, machine, markdown_table  # noqa: E402
 
 from cases import CASES_DIR, load_case  # noqa: E402
-from dem.build import build_scene  # noqa: E402
+from dem.build import build_scene, surface_under  # noqa: E402
 from dem.detection import Detector  # noqa: E402
 from dem.nscd import NscdParameters, nscd_step  # noqa: E402
 
 RADIUS = 3.2e-3  # m: spheres of 6.4 mm
 #: Size name → (particles, box width, box depth [m], steps of the deposition).
 SIZES = {
+    "tiny": (100, 0.02, 0.02, 40),
     "quick": (600, 0.03, 0.03, 400),
     "2100": (2100, 0.05, 0.05, 600),
     "8800": (8800, 0.105, 0.1, 600),
@@ -64,7 +67,11 @@ VARIANTS = {
     "upward+symmetric+omega 1.3": {"sweep_order": "upward", "symmetric": True, "relaxation": 1.3},
     "parallel": {"parallel": True},
     "upward+parallel": {"sweep_order": "upward", "parallel": True},
+    "tolerance 3e-4": {"tolerance": 3e-4},
+    "symmetric, tolerance 3e-4": {"symmetric": True, "tolerance": 3e-4},
 }
+#: What `demfem bench` runs (the others by --variants).
+DEFAULT_VARIANTS = ("baseline", "upward", "symmetric", "omega 1.3", "tolerance 3e-4")
 #: Tolerance of the reference solve of a step (the default is 1e-4).
 REFERENCE_TOLERANCE = 1e-7
 REFERENCE_CAP = 50_000
@@ -90,7 +97,8 @@ def deep_bed_case(count: int, width: float, depth: float, seed: int = 20261217):
 
 
 def parameters_of(case, **overrides) -> NscdParameters:
-    """The case's NSCD parameters for a deposition (punch held), with ``overrides``."""
+    """The case's NSCD parameters (the punch driven when the case punches), with
+    ``overrides``."""
     mechanics = case.mechanics
     base = NscdParameters(
         dt=mechanics.dt,
@@ -99,20 +107,48 @@ def parameters_of(case, **overrides) -> NscdParameters:
         max_iterations=mechanics.max_iterations,
         alert_distance=case.detection.alert_distance,
         overlap_correction=mechanics.overlap_correction,
-        drive_punch=False,
+        drive_punch=case.run.duration > 0,
     )
     return replace(base, **overrides)
 
 
+def punching_case():
+    """The flagship punching: ``punch_2d`` from its committed bed, heat off."""
+    return load_case(CASES_DIR / "punch_2d.toml", ["heat.enabled=false"])
+
+
+def punch_3d_case():
+    """The deposition of ``punch_3d`` (2000 spheres of 1–2 mm), heat off."""
+    return load_case(CASES_DIR / "punch_3d.toml", ["heat.enabled=false", "run.duration=0"])
+
+
+#: Scene name → (case builder, steps); the deep bed's size and steps are in SIZES.
+SCENES = {
+    "deep_bed": (None, None),
+    "punch_3d": (punch_3d_case, 520),
+    "punch_2d": (punching_case, 340),
+}
+
+
 def start(case):
-    """The scene (its punch removed: a deposition) and its detector."""
+    """The scene and its detector: for a deposition without its punch; for a punching with
+    the punch placed ``punch.clearance`` above the bed under it, at rest (as a run does)."""
     scene = build_scene(case)
-    scene.punch = None
+    if case.run.duration > 0 and scene.punch is not None:
+        punch = scene.punch
+        top = surface_under(scene, punch.shape, punch.centre, punch.half)
+        punch.centre[-1] = top + case.punch.clearance + punch.half[-1]
+        punch.velocity[:] = 0.0
+        punch.surface_reference = top
+    else:
+        scene.punch = None
     detector = Detector(scene.dim, scene.box, case.detection.alert_distance, case.detection.skin)
     return scene, detector
 
 
-def deposit(case, params: NscdParameters, steps: int, keep: tuple[int, ...] = ()) -> dict:
+def deposit(
+    case, params: NscdParameters, steps: int, keep: tuple[int, ...] = (), progress: int = 0
+) -> dict:
     """Deposit for ``steps`` steps; per-step sweeps and flags, and copies of the state
     before the steps in ``keep`` (for the accuracy check)."""
     scene, detector = start(case)
@@ -130,6 +166,9 @@ def deposit(case, params: NscdParameters, steps: int, keep: tuple[int, ...] = ()
         converged[k] = report.converged
         violation[k] = report.violation
         solved[k] = report.solved
+        if progress and (k + 1) % progress == 0:
+            print(f"  step {k + 1}: {iterations[: k + 1].mean():.0f} sweeps a step so far, "
+                  f"{report.solved} solved", flush=True)  # fmt: skip
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     top = float(np.max(scene.bodies.position[:, -1] + scene.bodies.radius))
     speed = float(np.sqrt(np.max(np.sum(scene.bodies.velocity**2, axis=1))))
@@ -152,6 +191,7 @@ def accuracy(states: dict, case, variants: dict) -> dict:
     tight reference, over the saved states, and the sweeps those steps took."""
     reference = parameters_of(case, tolerance=REFERENCE_TOLERANCE, max_iterations=REFERENCE_CAP)
     dt = reference.dt
+    radius = case.particles.radius_min
     references = {k: step_from(state, reference) for k, state in states.items()}
     result = {}
     for name, overrides in variants.items():
@@ -159,7 +199,7 @@ def accuracy(states: dict, case, variants: dict) -> dict:
         worst, squares, count, sweeps = 0.0, 0.0, 0, []
         for k, state in states.items():
             velocity, taken = step_from(state, params)
-            error = np.linalg.norm(velocity - references[k][0], axis=1) * dt / RADIUS
+            error = np.linalg.norm(velocity - references[k][0], axis=1) * dt / radius
             worst = max(worst, float(error.max()))
             squares += float(np.sum(error**2))
             count += error.size
@@ -171,6 +211,7 @@ def accuracy(states: dict, case, variants: dict) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scene", choices=sorted(SCENES), default="deep_bed")
     parser.add_argument("--size", choices=sorted(SIZES), default="quick")
     parser.add_argument("--steps", type=int, default=None, help="deposition steps")
     parser.add_argument("--variants", nargs="*", default=None, choices=sorted(VARIANTS))
@@ -178,11 +219,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("bench-results/deep_bed"))
     parser.add_argument("--record", action="store_true", help="append to benchmarks/RESULTS.md")
     args = parser.parse_args(argv)
-    count, width, depth, steps = SIZES[args.size]
+    builder, steps = SCENES[args.scene]
+    if builder is None:
+        count, width, depth, steps = SIZES[args.size]
+        case = deep_bed_case(count, width, depth)
+        title = f"{args.size}: {count} spheres of 6.4 mm in {width} × {depth} m"
+    else:
+        case = builder()
+        count = case.particles.count
+        punching = case.run.duration > 0
+        title = f"{args.scene}: {count} particles, {case.dim}D, " + (
+            "the punching from the committed bed" if punching else "deposition"
+        )
+        args.size = args.scene
     steps = args.steps or steps
-    names = args.variants or list(VARIANTS)
+    names = args.variants or list(DEFAULT_VARIANTS)
     variants = {name: VARIANTS[name] for name in names}
-    case = deep_bed_case(count, width, depth)
     args.out.mkdir(parents=True, exist_ok=True)
 
     # Compile (or load) the kernels apart from the timings: two steps of every variant.
@@ -191,7 +243,9 @@ def main(argv: list[str] | None = None) -> int:
         deposit(case, parameters_of(case, **overrides), 2)
     compile_time = time.perf_counter() - compile_started
 
-    keep = tuple(int(k) for k in np.linspace(steps // 5, steps - 1, args.samples))
+    # States every tenth step of the first run; the accuracy check takes the `samples`
+    # whose steps were the dearest for it (where the variants differ most).
+    keep = tuple(range(0, steps, 10))
     rows, runs = [], {}
     cap = parameters_of(case).max_iterations
     for name, overrides in variants.items():
@@ -210,7 +264,10 @@ def main(argv: list[str] | None = None) -> int:
             "wall [s]": run["wall"],
             "CPU [s]": run["cpu"],
         })  # fmt: skip
-    states = runs[next(iter(runs))]["states"]
+    first = runs[next(iter(runs))]
+    dearest = sorted(first["states"], key=lambda k: -first["iterations"][k])[: args.samples]
+    keep = sorted(dearest)
+    states = {k: first["states"][k] for k in keep}
     errors = accuracy(states, case, variants)
     for row in rows:
         worst, rms, sweeps = errors[row["variant"]]
@@ -222,13 +279,13 @@ def main(argv: list[str] | None = None) -> int:
     with open("/proc/loadavg") as file:
         load = file.read().split()[:3]
     header = [
-        f"## Deep bed: NSGS variants on a deposition ({args.size}: {count} spheres of 6.4 mm in "
-        f"{width} × {depth} m, {steps} steps of 1 ms)",
+        f"## NSGS variants, sweeps a step ({title}, {steps} steps of {case.mechanics.dt:g} s)",
         "",
         f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC; {machine()}; load average {' '.join(load)}; "
         f"one run each, side by side in one process; compile {compile_time:.1f} s apart; "
         f"peak memory {memory:.0f} MB. Cap {cap} sweeps a step (all solves of a step together). "
-        f"Accuracy: one step from the baseline's states before steps {list(keep)}, against "
+        f"Accuracy: one step from the first variant's states before steps {keep} (the dearest "
+        f"of every tenth), against "
         f"tolerance {REFERENCE_TOLERANCE:g} (reference sweeps {errors['reference sweeps']}).",
         "",
     ]

@@ -11,12 +11,14 @@ next, and each starts from the numba cache as a user's run does):
 * ``benchmarks/bench_scaling.py`` (knob ``scaling``) — cost and memory per particle
   against N, with the fitted exponents;
 * ``benchmarks/bench_fclib_profile.py`` (knob ``fclib``) — the NSGS variants and Siconos
-  on the FCLIB problems, as a performance profile.
+  on the FCLIB problems, as a performance profile;
+* ``benchmarks/bench_deep_bed.py`` (knob ``deep_bed``) — sweeps a step of the NSCD
+  solver's variants on the deposition of a deep bed (quick: 600 spheres; full: 2100).
 
 ``--quick`` runs every part at its small size (under 10 minutes on the 2-core machine);
 the default is the full size (not yet timed as a whole: its FCLIB profile alone took 23
 minutes of wall time on the shared machine). Outputs go to ``DIR/tradeoffs``,
-``DIR/scaling`` and ``DIR/fclib``, with ``DIR/index.md`` listing them and the time of
+``DIR/scaling``, ``DIR/fclib`` and ``DIR/deep_bed``, with ``DIR/index.md`` listing them and the time of
 each part. ``--record`` appends the sections to ``benchmarks/RESULTS.md``.
 
 This module's top level imports nothing heavy: the CLI loads it for ``--help``.
@@ -38,7 +40,9 @@ __all__ = ["KNOBS", "register", "run_bench"]
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 #: The knobs of bench_tradeoffs.py (kept in step with its KNOBS), then the other parts.
 TRADEOFF_KNOBS = ("thermal_chain", "thermal_punch", "nsgs", "detection", "fem", "freeze")
-KNOBS = (*TRADEOFF_KNOBS, "scaling", "fclib")
+KNOBS = (*TRADEOFF_KNOBS, "scaling", "fclib", "deep_bed")
+#: bench_deep_bed.py's bed for each bench size (tiny: the tests' seconds).
+DEEP_BED_SIZES = {"tiny": "tiny", "quick": "quick", "full": "2100"}
 
 
 def register(commands) -> None:
@@ -90,6 +94,10 @@ def run_bench(knobs: list[str], size: str, out: Path, record: bool = False) -> i
         parts.append(
             ("fclib", "bench_fclib_profile.py", ["--size", size, "--out", str(out / "fclib")])
         )
+    if "deep_bed" in knobs:
+        parts.append(("deep_bed", "bench_deep_bed.py",
+                      ["--size", DEEP_BED_SIZES[size], "--out", str(out / "deep_bed"),
+                       *(["--record"] if record else [])]))  # fmt: skip
     index = [
         f"# demfem bench ({size})", "",
         "CPU time is that of the part's process (user + system): on a machine shared with "
@@ -106,8 +114,10 @@ def run_bench(knobs: list[str], size: str, out: Path, record: bool = False) -> i
         cpu_before = _children_cpu()
         log = out / f"{name}.log"  # written as the part runs: tail -f it to follow
         with log.open("w") as handle:
+            # bench_deep_bed.py appends only when asked (--record, in its arguments).
+            extra = [] if name == "deep_bed" else append
             process = subprocess.run(
-                [sys.executable, "-u", str(BENCHMARKS / script), *arguments, *append],
+                [sys.executable, "-u", str(BENCHMARKS / script), *arguments, *extra],
                 stdout=handle, stderr=subprocess.STDOUT,
             )  # fmt: skip
         elapsed = time.perf_counter() - started

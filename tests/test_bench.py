@@ -59,7 +59,7 @@ def test_knob_lists_agree_with_the_script():
     import bench_tradeoffs
 
     assert tuple(bench_tradeoffs.KNOBS) == TRADEOFF_KNOBS
-    assert set(KNOBS) == {*TRADEOFF_KNOBS, "scaling", "fclib"}
+    assert set(KNOBS) == {*TRADEOFF_KNOBS, "scaling", "fclib", "deep_bed"}
 
 
 def test_pareto_front_against_brute_force():
