@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem.errors import InputError
+from dem.errors import InputError, RunError
 
 __all__ = [
     "METRICS",
@@ -220,7 +220,8 @@ def make_baseline(
     The values come from the case with ``overrides`` in deterministic mode; the tolerances
     from ``repeats`` runs of it threaded and ``repeats`` deterministic (the reference one
     included); the ensemble from the same with ``particles.initial=loose`` and
-    ``case.seed=s`` for each seed (a bed deposited anew). ``floor`` is the smallest
+    ``case.seed=s`` for each seed (a bed deposited anew; a seed whose run fails is listed
+    in ``failed_seeds`` with its error). ``floor`` is the smallest
     tolerance relative to the value (:data:`RELATIVE_FLOOR`).
     """
     if repeats < 2:
@@ -236,10 +237,17 @@ def make_baseline(
 
     threaded = [timed(f"threaded run {k + 1}/{repeats}", [], False) for k in range(repeats)]
     exact = [timed(f"deterministic run {k + 1}/{repeats}", [], True) for k in range(repeats)]
-    ensemble = [
-        timed(f"seed {seed}", ["particles.initial=loose", f"case.seed={seed}"], False)
-        for seed in seeds
-    ]
+    ensemble, failed = [], {}
+    for seed in seeds:
+        # A bed of another seed that does not make it to a comparison (a deposition that
+        # blows up) is recorded as such: the ensemble is reported, it decides nothing.
+        try:
+            ensemble.append(
+                timed(f"seed {seed}", ["particles.initial=loose", f"case.seed={seed}"], False)
+            )
+        except (RunError, InputError) as error:
+            failed[str(seed)] = str(error)
+            progress(f"baseline: seed {seed} failed ({error})")
     reference = exact[0]
     entries = {}
     spreads = []
@@ -285,5 +293,6 @@ def make_baseline(
             "largest_relative_spread": max(spreads) if spreads else 0.0,
         },  # fmt: skip
         "seeds": list(seeds),
+        "failed_seeds": failed,
         "metrics": entries,
     }
