@@ -47,9 +47,10 @@ python_setup() {
     "$PYTHON" -m venv "$VENV"
   fi
   local stamp="$VENV/.demfem-installed"
-  if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
     echo "tasks.sh: installing the workbench and its dependencies into $VENV (about a minute the first time)"
-    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e '.[test]'
+    # constraints.txt pins the versions the suite was run with (pip freeze of a tested venv).
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test]'
     touch "$stamp"
   fi
 }
