@@ -51,6 +51,7 @@ __all__ = [
     "build_scene",
     "check_start",
     "find_overlaps",
+    "place_punch",
     "surface_under",
 ]
 
@@ -234,6 +235,17 @@ def build_punch(case: Case, scene: Scene, materials: MaterialTable) -> Punch:
         ),
         surface_reference=bed_top,
     )
+
+
+def place_punch(scene: Scene, clearance: float) -> None:
+    """Put the scene's punch ``clearance`` [m] above the bed's surface under it
+    (:func:`surface_under`), at rest, and take that surface as the reference of the
+    drive's depth (``punch.surface_reference`` [m])."""
+    punch = scene.punch
+    bed_top = surface_under(scene, punch.shape, punch.centre, punch.half)
+    punch.centre[-1] = bed_top + clearance + punch.half[-1]
+    punch.velocity[:] = 0.0
+    punch.surface_reference = bed_top
 
 
 def surface_under(scene: Scene, shape: int, centre: np.ndarray, half: np.ndarray) -> float:

@@ -32,7 +32,7 @@ import numpy as np
 
 from cases.loader import Case
 from dem._config import deterministic
-from dem.build import surface_under
+from dem.build import place_punch
 from dem.detection import Detector
 from dem.errors import RunError
 from dem.heating import HeatModel
@@ -47,7 +47,7 @@ from dem.run.interrupt import StopRequest, keep_interrupted_state
 from dem.run.messages import RunMessages
 from dem.run.observers import Observers
 from dem.run.phases import PhaseSummary, RunProgress, stage_plan
-from dem.run.writers import LOG_COLUMNS, CsvWriter, FrameWriter, HeatOutputs, StepWriter
+from dem.run.writers import HeatOutputs, open_writers
 from dem.rundir import RunDirectory
 from dem.scene import Scene
 
@@ -112,12 +112,9 @@ class Simulation:
         self.total_mass = float(scene.bodies.mass.sum())
         self.log = run_dir.logger if run_dir is not None else None
         # The writers (nothing is written without a run directory).
-        path = run_dir.path if run_dir is not None else None
-        self.steps_log = StepWriter(path / "steps.csv" if path is not None else None)
-        self.heat_log = CsvWriter(path / "heat.csv" if path is not None else None)
-        self.frames = FrameWriter(run_dir, case.output.vtu, mechanics.dt)
-        if _checkpoint is None:
-            self.steps_log.open(LOG_COLUMNS)
+        self.steps_log, self.heat_log, self.frames = open_writers(
+            run_dir, case.output.vtu, mechanics.dt, fresh=_checkpoint is None
+        )
         self.heat = HeatModel(case, scene, self._info) if case.heat.enabled else None
         self.forces = ForceAverage(case.heat.freeze_average_steps)
         self.outputs = HeatOutputs(case.heat.output_interval)
@@ -291,7 +288,8 @@ class Simulation:
         plan, duration = self._plan(), self.case.run.duration
         if plan["punching"]:
             if self.progress.loop is None:
-                self.place_punch()
+                place_punch(self.scene, self.case.punch.clearance)
+                self.messages.punch_placed(self.scene.punch.face_height, self.case.punch.clearance)
             self.progress.punch_at_rest = self.advance(
                 "punching", drive_punch=True, limit=duration, heat=True
             ).at_rest
@@ -323,16 +321,6 @@ class Simulation:
         self.progress.stage = stage
         self.progress.loop = None
         self._clean_point(checkpoint=checkpoint)
-
-    def place_punch(self) -> None:
-        """Put the punch ``clearance`` above the bed's surface under it, at rest, and take
-        that surface as the reference of the drive's depth."""
-        punch = self.scene.punch
-        bed_top = surface_under(self.scene, punch.shape, punch.centre, punch.half)
-        punch.centre[-1] = bed_top + self.case.punch.clearance + punch.half[-1]
-        punch.velocity[:] = 0.0
-        punch.surface_reference = bed_top
-        self.messages.punch_placed(punch.face_height, self.case.punch.clearance)
 
     # ------------------------------------------------------------------ the mechanical loop
     def advance(

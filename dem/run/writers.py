@@ -30,7 +30,7 @@ from dem.run.guards import kinetic_energy
 from dem.rundir import RunDirectory
 from dem.scene import Scene
 
-__all__ = ["LOG_COLUMNS", "CsvWriter", "FrameWriter", "HeatOutputs", "StepWriter"]
+__all__ = ["LOG_COLUMNS", "CsvWriter", "FrameWriter", "HeatOutputs", "StepWriter", "open_writers"]
 
 #: The per-step log's columns: the mechanics' own, then the phase and the smallest gap.
 LOG_COLUMNS = (*DEFAULT_COLUMNS, "phase", "min_gap", "violation", "widened_skin")
@@ -216,6 +216,20 @@ class FrameWriter:
                     path.unlink()
             if count or pvd.exists():
                 write_pvd(pvd, [(t, vtk.file_name(series, k)) for k, t in enumerate(vtk.frames)])
+
+
+def open_writers(
+    run_dir: RunDirectory | None, vtu: bool, dt: float, fresh: bool = True
+) -> tuple[StepWriter, CsvWriter, FrameWriter]:
+    """The writers of a run in ``run_dir`` (None: writing nothing): steps.csv — started with
+    its header when ``fresh``, else left to a checkpoint's restore —, heat.csv (opened when
+    the heating starts) and the frames (``vtu``: with VTU; ``dt``: the mechanical step [s])."""
+    path = run_dir.path if run_dir is not None else None
+    steps = StepWriter(path / "steps.csv" if path is not None else None)
+    if fresh:
+        steps.open(LOG_COLUMNS)
+    heat = CsvWriter(path / "heat.csv" if path is not None else None)
+    return steps, heat, FrameWriter(run_dir, vtu, dt)
 
 
 class HeatOutputs:
