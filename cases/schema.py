@@ -170,7 +170,12 @@ class BoxSpec:
     )  # fmt: skip
     hot_temperature: float = key(
         100.0, unit="K", celsius=True, check=above_absolute_zero,
-        doc="temperature of the walls named in `hot_walls` (from the start of heating)",
+        doc="temperature of the walls named in `hot_walls` (from `hot_from` on)",
+    )  # fmt: skip
+    hot_from: float = key(
+        0.0, unit="s", check=nonnegative,
+        doc="heat time at which the walls of `hot_walls` step from `temperature` to"
+        " `hot_temperature` (0: at the start of heating; a settling period before the step)",
     )  # fmt: skip
 
 
@@ -307,6 +312,11 @@ class AirSpec:
     velocity: float = key(
         0.0, unit="m/s", doc="air velocity for the convection correlation", check=nonnegative
     )
+    conductivity: float = key(
+        0.0, unit="W/(m·K)", check=nonnegative,
+        doc="λ_g of the gas between the grains, read by the gas-gap laws (0: air's, from the"
+        " table at `temperature`); the convection reservoir stays at `temperature`",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -379,7 +389,9 @@ class HeatSpec:
         1.0e-7, unit="m", check=positive, doc="`gas_gap`: smallest separation (roughness, mean free path)"
     )  # fmt: skip
     convection: str = key(
-        "ozisik", check=one_of("ozisik", "wakao_kaguei", "constant"), doc="convection correlation"
+        "ozisik", check=one_of("ozisik", "wakao_kaguei", "constant", "none"),
+        doc="convection correlation; 'none': no exchange with the air at all (a closed bed,"
+        " where still gas is the gas-gap law's: docs/validation.md, Thermal laws)",
     )  # fmt: skip
     convection_coefficient: float = key(
         0.0, unit="W/(m²·K)", check=nonnegative, doc="H_v of the `constant` correlation"
@@ -412,6 +424,27 @@ class HeatSpec:
         [1.0, 3.0, 5.0, 10.0], kind="floats",
         check=Check("a list of values >= 0", lambda v: all(x >= 0 for x in v)),
         doc="probe particles on the axis below the punch face, at these depths in mean diameters",
+    )  # fmt: skip
+    probes: list = key(
+        [], check=Check(
+            "a list of tables {name, point = [x, …]} (the nearest particle) or {name, low = [x, …],"
+            " high = [x, …]} (the mean over the particles whose centres are in that box)",
+            lambda v: all(_is_probe(p) for p in v),
+        ),
+        doc="named probes (`[[heat.probes]]`), columns `T_<name>` of heat.csv, placed when the"
+        " heating starts; with a punch, beside its `probe_depths`",
+    )  # fmt: skip
+    held_particles: list = key(
+        [], check=Check("a list of particle indices >= 0",
+                        lambda v: all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)),
+        doc="particles held at `held_temperatures` through the whole run: reservoirs of the"
+        " heat model, their heat in the ledger as `reservoir_held`",
+    )  # fmt: skip
+    held_temperatures: list = key(
+        [], unit="K", celsius=True, kind="floats",
+        check=Check("a list of values above absolute zero (> -273.15 °C)",
+                    lambda v: all(x > -CELSIUS_TO_KELVIN for x in v)),
+        doc="temperature of each held particle (one value: all of them)",
     )  # fmt: skip
 
 
@@ -451,6 +484,11 @@ class RunSpec:
 @dataclass(frozen=True, kw_only=True)
 class OutputSpec:
     every: int = key(100, doc="steps between two state/VTU outputs", check=positive)
+    state_every: int = key(
+        1, check=nonnegative,
+        doc="heat outputs between two heat-output state/VTU frames (`state/heat_NNNN.h5`, NNNN"
+        " the output's number; 0: none); heat.csv gets a row at every output whatever this is",
+    )  # fmt: skip
     vtu: bool = key(True, doc="write the VTU/PVD series of particles and contacts")
 
 
@@ -542,6 +580,23 @@ SECTIONS: dict[str, tuple[type, bool, str]] = {
     "output": (OutputSpec, False, "what a run writes"),
     "compare": (CompareSpec, False, "the DEM–FEM comparison: FEM mesh, homogenisation, tolerances"),
 }
+
+
+def _is_probe(probe: object) -> bool:
+    """Whether ``probe`` is a probe table of :attr:`HeatSpec.probes` (the dimension is
+    checked when the probes are placed)."""
+
+    def numbers(value: object) -> bool:
+        return isinstance(value, list) and all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in value
+        )
+
+    if not isinstance(probe, dict) or not isinstance(probe.get("name"), str):
+        return False
+    keys = set(probe) - {"name"}
+    if keys == {"point"}:
+        return numbers(probe["point"])
+    return keys == {"low", "high"} and numbers(probe["low"]) and numbers(probe["high"])
 
 
 def describe_default(f) -> str:

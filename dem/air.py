@@ -21,6 +21,9 @@ properties at T_a (constant). Correlations (``heat.convection``):
     velocity: Nu = 2 + 1.1 Re^0.6 Pr^⅓, for 15 ≤ Re ≤ 8500.
 ``constant``
     H_v given directly (``heat.convection_coefficient``).
+``none``
+    No exchange with the air (H_v = 0, and no air term in the ledger): a closed bed, whose
+    still gas conducts between the grains (the gas-gap laws) and is no reservoir.
 
 Still air (Re = 0) gives Nu = 2, conduction into an infinite still medium, for both
 correlations and with no warning: it is their common limit, not an extrapolation. A
@@ -64,7 +67,7 @@ __all__ = [
 ]
 
 #: The convection correlations, as the case file names them (``heat.convection``).
-CORRELATIONS = ("ozisik", "wakao_kaguei", "constant")
+CORRELATIONS = ("ozisik", "wakao_kaguei", "constant", "none")
 #: Reynolds-number range (low, high), bounds included, in which each correlation was fitted.
 VALIDITY = {"ozisik": (3.5, 7.6e4), "wakao_kaguei": (15.0, 8500.0)}
 
@@ -197,13 +200,13 @@ def nusselt(correlation: str, reynolds: np.ndarray, prandtl: float) -> np.ndarra
     Raises
     ------
     InputError
-        ``heat.convection`` for an unknown correlation, or ``"constant"``, which has no
-        Nusselt number (its H_v is given).
+        ``heat.convection`` for an unknown correlation, or ``"constant"`` or ``"none"``,
+        which have no Nusselt number (their H_v is given).
     ValueError
         For a negative or non-finite Re, or a Pr that is not > 0.
     """
     _check_correlation(correlation)
-    if correlation == "constant":
+    if correlation in ("constant", "none"):
         raise InputError(
             "heat.convection", correlation, "has no Nusselt number: H_v is given directly"
         )
@@ -282,6 +285,8 @@ def convection_coefficient(
     diameter = np.asarray(diameter, dtype=np.float64)
     if not np.all(np.isfinite(diameter)) or np.any(diameter <= 0.0):
         raise ValueError("particle diameters must be finite and > 0 [m]")
+    if correlation == "none":
+        return np.zeros(diameter.shape)
     if correlation == "constant":
         if not (math.isfinite(constant) and constant >= 0.0):
             raise InputError("heat.convection_coefficient", constant, "must be finite and >= 0")

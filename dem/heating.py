@@ -4,8 +4,10 @@
 the conductance law (:mod:`dem.conductance`), the convection coefficient of every particle
 (:mod:`dem.air`, once: T_a is constant), radiation when on (:mod:`dem.radiation`), the
 reservoir schedules (each wall at its temperature — ``box.hot_walls`` at
-``box.hot_temperature`` —, adiabatic walls closed, the punch at its
-temperature, stepped or ramped from the start of heating). The simulation calls
+``box.hot_temperature`` from ``box.hot_from`` on —, adiabatic walls closed, the punch at its
+temperature, stepped or ramped from the start of heating), the held particles
+(``heat.held_particles``, reservoirs at their ``heat.held_temperatures``) and the probes
+(:func:`probe_particles` under a punch, :func:`case_probes` anywhere). The simulation calls
 :meth:`HeatModel.advance` after each mechanical step while the mechanics runs (the network
 rebuilt from that step's forces), and :meth:`HeatModel.advance` with a frozen network once
 the bed is at rest.
@@ -21,11 +23,103 @@ from cases.loader import Case
 from dem.air import air_properties, convection_coefficient
 from dem.conductance import ConductanceLaw, contact_conductance
 from dem.contacts import SPHERE_PUNCH
+from dem.errors import InputError
 from dem.radiation import radiation_conductance
 from dem.scene import Scene
 from dem.thermal import HeatNetwork, TemperatureSchedule, ThermalParameters, ThermalStepper
 
-__all__ = ["HeatModel", "probe_particles"]
+__all__ = ["GAS_DOUBLE_COUNT", "HeatModel", "case_probes", "held_temperatures", "probe_particles"]
+
+#: The warning of convection to ambient air beside gas-gap conduction (log and describe()).
+GAS_DOUBLE_COUNT = (
+    "convection to the air at air.temperature is on (heat.convection = {convection}) together "
+    "with gas-gap conduction (heat.conductance = {law}): inside a closed bed the still gas is "
+    "counted twice, once as conduction between the grains and once as a sink from every grain "
+    "to a reservoir at air.temperature (Nu = 2 at rest is conduction into an unbounded gas, "
+    "which a packed bed has not); set heat.convection = 'none' for a closed bed"
+)
+
+
+def case_probes(
+    scene: Scene, probes: list[dict], require_particles: bool = True
+) -> tuple[dict[str, int], dict[str, np.ndarray]]:
+    """The named probes of ``heat.probes`` where the particles are now.
+
+    Returns the point probes (name → index of the particle nearest the point) and the
+    region probes (name → indices, sorted, of the particles whose centres lie in the box
+    [low, high], bounds included), a thermocouple's mean. ``require_particles`` false
+    accepts an empty box (the check of a case before its bed has settled).
+
+    Raises
+    ------
+    InputError
+        ``heat.probes[k]``: a coordinate list of the wrong length, a box with low > high,
+        a box holding no particle, a name given twice.
+    """
+    points: dict[str, int] = {}
+    regions: dict[str, np.ndarray] = {}
+    position = scene.bodies.position
+    for k, probe in enumerate(probes):
+        name = probe["name"]
+        where = f"heat.probes[{k}]"
+        if name in points or name in regions:
+            raise InputError(f"{where}.name", name, "is the name of another probe")
+        for key in ("point", "low", "high"):
+            if key in probe and len(probe[key]) != scene.dim:
+                raise InputError(
+                    f"{where}.{key}", probe[key], f"must have {scene.dim} components (case.dim)"
+                )
+        if "point" in probe:
+            point = np.asarray(probe["point"], dtype=np.float64)
+            points[name] = int(np.argmin(np.sum((position - point) ** 2, axis=1)))
+            continue
+        low = np.asarray(probe["low"], dtype=np.float64)
+        high = np.asarray(probe["high"], dtype=np.float64)
+        if np.any(low > high):
+            raise InputError(f"{where}.low", probe["low"], f"must be <= high = {probe['high']}")
+        inside = np.flatnonzero(np.all((position >= low) & (position <= high), axis=1))
+        if inside.size == 0 and require_particles:
+            raise InputError(
+                where, {"low": probe["low"], "high": probe["high"]},
+                "holds no particle centre when the heating starts",
+            )  # fmt: skip
+        regions[name] = inside.astype(np.int64)
+    return points, regions
+
+
+def held_temperatures(case: Case, count: int) -> np.ndarray | None:
+    """(N,) imposed temperature of each held particle [K], NaN for the others; None when
+    the case holds none.
+
+    Raises
+    ------
+    InputError
+        ``heat.held_particles`` with an index out of range or repeated,
+        ``heat.held_temperatures_celsius`` of another length than 1 or the indices'.
+    """
+    heat = case.heat
+    indices = list(heat.held_particles)
+    if not indices:
+        if heat.held_temperatures:
+            raise InputError(
+                "heat.held_temperatures_celsius", list(heat.held_temperatures),
+                "is read only with heat.held_particles",
+            )  # fmt: skip
+        return None
+    bad = [k for k in indices if k >= count]
+    if bad:
+        raise InputError("heat.held_particles", bad[0], f"must be < the particle count {count}")
+    if len(set(indices)) != len(indices):
+        raise InputError("heat.held_particles", indices, "holds an index twice")
+    values = list(heat.held_temperatures)
+    if len(values) not in (1, len(indices)):
+        raise InputError(
+            "heat.held_temperatures_celsius", [v - 273.15 for v in values],
+            f"must hold 1 or {len(indices)} values (one per held particle)",
+        )  # fmt: skip
+    held = np.full(count, np.nan)
+    held[np.array(indices, dtype=np.int64)] = values if len(values) > 1 else values[0]
+    return held
 
 
 def probe_particles(scene: Scene, depths: list[float]) -> dict[str, int]:
@@ -67,13 +161,17 @@ class HeatModel:
         self.case = case
         self.scene = scene
         self.info = info or (lambda *args: None)
-        air = air_properties(case.air.temperature)
+        # The gas between the grains: air at T_a, unless air.conductivity says otherwise
+        # (a measured gas), which leaves the convection reservoir at air.temperature.
+        gas_conductivity = (
+            case.air.conductivity or air_properties(case.air.temperature).conductivity
+        )
         self.law = ConductanceLaw(
             name=heat.conductance,
             constant=heat.constant_conductance,
             wall_constant=heat.wall_conductance,
             tolerance=heat.conduction_tolerance,
-            gas_conductivity=air.conductivity,
+            gas_conductivity=gas_conductivity,
             gas_cutoff=heat.gas_cutoff,
             gas_min_gap=heat.gas_min_gap,
         )
@@ -89,11 +187,31 @@ class HeatModel:
         )
         self.air_conductance = h_v * 4.0 * np.pi * scene.bodies.radius**2
         self.convection_on = bool(np.any(self.air_conductance > 0))
+        #: Warnings about the case's physics (in the log, once, and in describe()).
+        self.warnings: list[str] = []
+        if self.convection_on and self.law.uses_gas:
+            self.warnings.append(
+                GAS_DOUBLE_COUNT.format(convection=heat.convection, law=heat.conductance)
+            )
+        for message in self.warnings:
+            self.info("heat: warning: %s", message)
         names = scene.walls.names
         self.adiabatic = np.array([name in case.box.adiabatic for name in names], dtype=bool)
         bed = case.particles.temperature
-        # Each wall at its own temperature (box.hot_walls), from the start of heating.
-        wall_schedules = [TemperatureSchedule(float(t), float(t)) for t in scene.walls.temperature]
+        # Each wall at its own temperature (box.hot_walls); the hot ones step from
+        # box.temperature at box.hot_from.
+        hot = set(case.box.hot_walls)
+        wall_schedules = [
+            TemperatureSchedule(case.box.temperature, float(t), start=case.box.hot_from)
+            if name in hot
+            else TemperatureSchedule(float(t), float(t))
+            for name, t in zip(names, scene.walls.temperature, strict=True)
+        ]
+        #: (N,) imposed temperatures of the held particles [K] (NaN: free), or None.
+        self.held = held_temperatures(case, scene.bodies.count)
+        if self.held is not None:
+            mask = np.isfinite(self.held)
+            scene.bodies.temperature[mask] = self.held[mask]
         punch_schedule = None
         if scene.punch is not None:
             punch_schedule = TemperatureSchedule(
@@ -112,7 +230,15 @@ class HeatModel:
             ),
             on_warning=self._warn_once,  # Crank–Nicolson beyond its monotone steps: in run.log
         )
-        self.probes = probe_particles(scene, heat.probe_depths)
+        if self.held is not None:
+            self.stepper.ledger.reservoirs["held"] = 0.0
+        #: Point probes: name → particle index; region probes: name → particle indices.
+        self.probes: dict[str, int] = {}
+        self.regions: dict[str, np.ndarray] = {}
+        # Checked now (a wrong probe fails at the start, not after the deposition); placed
+        # where the particles are when the heating starts (place_probes).
+        self.probes, self.regions = case_probes(scene, list(heat.probes), require_particles=False)
+        self.probes = probe_particles(scene, heat.probe_depths) | self.probes
         self.network: HeatNetwork | None = None
         self._radiation_age = 0
         self._frozen_force = np.zeros(0)
@@ -127,13 +253,22 @@ class HeatModel:
             parts.append(
                 f"convection {heat.convection} (H_v {h_v.min():.3g}-{h_v.max():.3g} W/(m²·K))"
             )
+        elif heat.convection == "none":
+            parts.append("convection none (no air term)")
         else:
             parts.append("convection off (H_v = 0)")
+        if self.case.air.conductivity:
+            parts.append(
+                f"gas conductivity {self.law.gas_conductivity:.4g} W/(m·K) (air.conductivity)"
+            )
+        if self.held is not None:
+            parts.append(f"{int(np.isfinite(self.held).sum())} held particles")
         parts.append("radiation on" if heat.radiation else "radiation off")
         if self.adiabatic.any():
             parts.append(
                 "adiabatic walls: " + ", ".join(np.array(self.scene.walls.names)[self.adiabatic])
             )
+        parts += [f"WARNING: {message}" for message in self.warnings]
         return "; ".join(parts)
 
     def _warn_once(self, message: str) -> None:
@@ -153,7 +288,7 @@ class HeatModel:
                 scene, scene.bodies.temperature, walls, punch, self.case.heat.radiation_range
             )
         self.network = HeatNetwork(
-            scene, conductance, self.air_conductance, radiation, self.adiabatic
+            scene, conductance, self.air_conductance, radiation, self.adiabatic, self.held
         )
         self._radiation_age = 0
         return self.network
@@ -192,8 +327,10 @@ class HeatModel:
         return "explicit"
 
     def place_probes(self) -> None:
-        """Choose the probe particles around the punch where it is now."""
-        self.probes = probe_particles(self.scene, self.case.heat.probe_depths)
+        """Choose the probe particles where the particles are now: around the punch
+        (``heat.probe_depths``) and the case's named probes (``heat.probes``)."""
+        points, self.regions = case_probes(self.scene, list(self.case.heat.probes))
+        self.probes = probe_particles(self.scene, self.case.heat.probe_depths) | points
 
     def freeze(self, normal_force: np.ndarray) -> HeatNetwork:
         """Fix the network under the given (averaged) contact forces [N]."""
@@ -215,6 +352,7 @@ class HeatModel:
         return {
             "stepper": self.stepper.state(),
             "probes": dict(self.probes),
+            "regions": {name: index.copy() for name, index in self.regions.items()},
             "radiation_age": self._radiation_age,
             "frozen_force": self._frozen_force.copy(),
             "network": None
@@ -227,6 +365,10 @@ class HeatModel:
         network's factorisation is rebuilt at its first solve."""
         self.stepper.restore(state["stepper"])
         self.probes = {name: int(index) for name, index in state["probes"].items()}
+        self.regions = {
+            name: np.asarray(index, dtype=np.int64).copy()
+            for name, index in state.get("regions", {}).items()
+        }
         self._radiation_age = int(state["radiation_age"])
         self._frozen_force = np.asarray(state["frozen_force"], dtype=np.float64).copy()
         network = state["network"]
@@ -235,7 +377,7 @@ class HeatModel:
             self.network = HeatNetwork(
                 self.scene, np.asarray(network["conductance"], dtype=np.float64),
                 self.air_conductance, np.asarray(network["radiation"], dtype=np.float64),
-                self.adiabatic,
+                self.adiabatic, self.held,
             )  # fmt: skip
 
     # ------------------------------------------------------------------ outputs
@@ -249,8 +391,8 @@ class HeatModel:
         return float(-flow[self.network.kind == SPHERE_PUNCH].sum())
 
     def columns(self) -> tuple[str, ...]:
-        names = [f"reservoir_{name}" for name in (*self.scene.walls.names, "punch")]
-        probes = [f"T_{name}" for name in self.probes]
+        names = [f"reservoir_{name}" for name in self.stepper.ledger.reservoirs]
+        probes = [f"T_{name}" for name in (*self.probes, *self.regions)]
         return ("time", "stored", *names, "air", "radiated", "residual", "punch_heat_flow", *probes)
 
     def row(self) -> dict[str, float]:
@@ -261,6 +403,9 @@ class HeatModel:
         values |= {"air": ledger.air, "radiated": ledger.radiated, "residual": ledger.residual}
         values["punch_heat_flow"] = self.punch_heat_flow()
         values |= {f"T_{name}": float(temperature[index]) for name, index in self.probes.items()}
+        values |= {
+            f"T_{name}": float(temperature[index].mean()) for name, index in self.regions.items()
+        }
         return values
 
     def contact_data(self) -> dict[str, np.ndarray]:

@@ -7,6 +7,10 @@ Paper eq. (7), with reservoirs and radiation (DESIGN.md, Heat):
 
 over the particle contacts j, the reservoir contacts k (walls and punch at imposed
 temperatures T_k(t), an adiabatic wall conducting nothing) and the air, G_i = H_v 4πR_i².
+A *held* particle (a case's ``heat.held_particles``) is a reservoir too: its temperature
+is imposed, its row of the system is T_i = const, and its contacts with free particles
+are reservoir contacts of those (their heat in the ledger as ``reservoirs["held"]``); its
+own exchanges with walls, the punch and the air are the holder's business and count nowhere.
 Radiation, when on, adds linearised conductances to the same rows (dem.radiation). In
 matrix form C dT/dt = −A T + b(t), A = L + D (L the Laplacian of the particle contacts,
 D = diag(Σ_k H_ik + G_i)), b = Σ_k H_ik T_k + G_i T_a.
@@ -70,17 +74,23 @@ MAX_EXPLICIT_SUBSTEPS = 100_000
 
 @dataclass(frozen=True)
 class TemperatureSchedule:
-    """A reservoir temperature in time: ``initial`` ramped linearly to ``final`` over
-    ``ramp_time`` from the start of heating (a step when ``ramp_time`` is 0) [K, s]."""
+    """A reservoir temperature in time: ``initial`` until ``start``, then ramped linearly
+    to ``final`` over ``ramp_time`` (a step when ``ramp_time`` is 0) [K, s; times from the
+    start of heating]. A step at ``start`` > 0 is taken by the first step ending after it
+    (backward Euler: the step whose end time is past ``start``)."""
 
     initial: float
     final: float
     ramp_time: float = 0.0
+    start: float = 0.0
 
     def __call__(self, time: float) -> float:
-        if self.ramp_time <= 0.0 or time >= self.ramp_time:
+        elapsed = time - self.start
+        if self.start > 0.0 and elapsed < 0.0:
+            return self.initial
+        if self.ramp_time <= 0.0 or elapsed >= self.ramp_time:
             return self.final
-        return self.initial + (self.final - self.initial) * max(time, 0.0) / self.ramp_time
+        return self.initial + (self.final - self.initial) * max(elapsed, 0.0) / self.ramp_time
 
 
 @dataclass(frozen=True)
@@ -159,6 +169,8 @@ class HeatNetwork:
     air_conductance : (N,) G_i = H_v 4πR_i² of each particle [W/K], ≥ 0
     radiation : (n_candidates,) linearised radiative conductance of each row [W/K], or None
     adiabatic_walls : (n_walls,) bool, walls that conduct nothing
+    held_temperature : (N,) imposed temperature of each held particle [K], NaN for a free
+        one; None: none held (see the module docstring)
     """
 
     def __init__(
@@ -168,6 +180,7 @@ class HeatNetwork:
         air_conductance: np.ndarray,
         radiation: np.ndarray | None = None,
         adiabatic_walls: np.ndarray | None = None,
+        held_temperature: np.ndarray | None = None,
     ) -> None:
         table = scene.candidates
         n = scene.bodies.count
@@ -184,6 +197,18 @@ class HeatNetwork:
             closed = walls & adiabatic_walls[np.where(walls, table.antagonist, 0)]
             conductance[closed] = 0.0
             radiation[closed] = 0.0
+        if held_temperature is None:
+            held_temperature = np.full(n, np.nan)
+        self.held_temperature = np.asarray(held_temperature, dtype=np.float64).copy()
+        #: (N,) bool: the held particles.
+        self.held = np.isfinite(self.held_temperature)
+        pairs = table.kind == SPHERE_SPHERE
+        if self.held.any():
+            # A held particle's exchanges with reservoirs and the air are the holder's.
+            off = ~pairs & self.held[table.candidate]
+            conductance[off] = 0.0
+            radiation[off] = 0.0
+            air_conductance = np.where(self.held, 0.0, air_conductance)
         self.kind = table.kind
         self.candidate = table.candidate
         self.antagonist = table.antagonist
@@ -193,14 +218,25 @@ class HeatNetwork:
         self.wall_names = scene.walls.names
 
         total = conductance + radiation
-        pairs = table.kind == SPHERE_SPHERE
         i, j, h = table.candidate[pairs], table.antagonist[pairs], total[pairs]
+        held_i, held_j = self.held[i], self.held[j]
         diagonal = air_conductance.astype(np.float64, copy=True)
-        np.add.at(diagonal, i, h)
-        np.add.at(diagonal, j, h)
+        # A free end's diagonal takes its contact whether the other end is free or held;
+        # the Laplacian's off-diagonal pairs only free with free.
+        np.add.at(diagonal, i[~held_i], h[~held_i])
+        np.add.at(diagonal, j[~held_j], h[~held_j])
         reservoir = ~pairs
         np.add.at(diagonal, table.candidate[reservoir], total[reservoir])
         self.diagonal = diagonal
+        free = ~held_i & ~held_j
+        #: Pair rows with exactly one end held: (row index, free end, held end).
+        one = np.flatnonzero(pairs)[held_i != held_j]
+        self._held_rows = (
+            one,
+            np.where(self.held[table.candidate[one]], table.antagonist[one], table.candidate[one]),
+            np.where(self.held[table.candidate[one]], table.candidate[one], table.antagonist[one]),
+        )
+        i, j, h = i[free], j[free], h[free]
         rows = np.concatenate([i, j, np.arange(n)])
         cols = np.concatenate([j, i, np.arange(n)])
         values = np.concatenate([-h, -h, diagonal])
@@ -227,6 +263,10 @@ class HeatNetwork:
             self.candidate[rows],
             (self.conductance[rows] + self.radiation[rows]) * reservoir_temperature[rows],
         )
+        row, free, held = self._held_rows
+        if row.size:
+            total = self.conductance[row] + self.radiation[row]
+            np.add.at(b, free, total * self.held_temperature[held])
         return b
 
     def explicit_limit(self) -> float:
@@ -275,6 +315,12 @@ class HeatNetwork:
         )
         reservoirs = {name: float(by_wall[k]) for k, name in enumerate(self.wall_names)}
         reservoirs["punch"] = float(conduction[self.kind == SPHERE_PUNCH].sum())
+        row, free, held = self._held_rows
+        if self.held.any():
+            total = self.conductance[row] + self.radiation[row]
+            reservoirs["held"] = float(
+                np.sum(total * (self.held_temperature[held] - temperature[free])) * dt
+            )
         air = float(np.sum(self.air_conductance * (air_temperature - temperature)) * dt)
         return reservoirs, air, float(radiation.sum())
 
@@ -422,6 +468,9 @@ class ThermalStepper:
             new = network.solve(dt, 0.5, rhs)
             self._account(network, 0.5 * (temperature + new), 0.5 * (reservoir0 + reservoir1), dt)
             temperature[:] = new
+        if network.held.any():
+            # Their rows are T = const; the solve's round-off is not let through.
+            temperature[network.held] = network.held_temperature[network.held]
         if not np.all(np.isfinite(temperature)):
             bad = int(np.flatnonzero(~np.isfinite(temperature))[0])
             raise FloatingPointError(f"the temperature of particle {bad} is not finite")
@@ -456,6 +505,6 @@ class ThermalStepper:
             temperature, reservoir, self.air_temperature, dt
         )
         for name, value in reservoirs.items():
-            self.ledger.reservoirs[name] += value
+            self.ledger.reservoirs[name] = self.ledger.reservoirs.get(name, 0.0) + value
         self.ledger.air += air
         self.ledger.radiated += radiated

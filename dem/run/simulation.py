@@ -113,8 +113,9 @@ class Simulation:
         self.log = run_dir.logger if run_dir is not None else None
         # The writers (nothing is written without a run directory).
         self.steps_log, self.heat_log, self.frames = open_writers(
-            run_dir, case.output.vtu, mechanics.dt, fresh=_checkpoint is None
-        )
+            run_dir, case.output.vtu, mechanics.dt, fresh=_checkpoint is None,
+            state_every=case.output.state_every,
+        )  # fmt: skip
         self.heat = HeatModel(case, scene, self._info) if case.heat.enabled else None
         self.forces = ForceAverage(case.heat.freeze_average_steps)
         self.outputs = HeatOutputs(case.heat.output_interval)

@@ -132,11 +132,17 @@ class FrameWriter:
     run_dir : the run directory, or None to write nothing
     vtu : whether VTU frames are written
     dt : the mechanical step [s] (contact forces are impulse / dt)
+    state_every : heat outputs between two heat-output frames (``output.state_every``): the
+        frame of output k is written when k is a multiple of it (0: none); the heat.csv row
+        of every output is written whatever this is
     """
 
-    def __init__(self, run_dir: RunDirectory | None, vtu: bool, dt: float) -> None:
+    def __init__(
+        self, run_dir: RunDirectory | None, vtu: bool, dt: float, state_every: int = 1
+    ) -> None:
         self.run_dir = run_dir
         self.dt = dt
+        self.state_every = state_every
         self.vtk = VtkSeriesWriter(run_dir.vtk_dir) if run_dir is not None and vtu else None
         #: Heat-output state files written so far.
         self.heat_frames = 0
@@ -152,8 +158,11 @@ class FrameWriter:
         if self.run_dir is None:
             return
         if heat_output:
-            path = self.run_dir.path / "state" / f"heat_{self.heat_frames:04d}.h5"
+            index = self.heat_frames
             self.heat_frames += 1
+            if self.state_every == 0 or index % self.state_every:
+                return  # an hour of heating need not write a full state at every output
+            path = self.run_dir.path / "state" / f"heat_{index:04d}.h5"
         else:
             path = self.run_dir.state_path(scene.step)
         write_state(path, scene)
@@ -219,17 +228,18 @@ class FrameWriter:
 
 
 def open_writers(
-    run_dir: RunDirectory | None, vtu: bool, dt: float, fresh: bool = True
+    run_dir: RunDirectory | None, vtu: bool, dt: float, fresh: bool = True, state_every: int = 1
 ) -> tuple[StepWriter, CsvWriter, FrameWriter]:
     """The writers of a run in ``run_dir`` (None: writing nothing): steps.csv — started with
     its header when ``fresh``, else left to a checkpoint's restore —, heat.csv (opened when
-    the heating starts) and the frames (``vtu``: with VTU; ``dt``: the mechanical step [s])."""
+    the heating starts) and the frames (``vtu``: with VTU; ``dt``: the mechanical step [s];
+    ``state_every``: see :class:`FrameWriter`)."""
     path = run_dir.path if run_dir is not None else None
     steps = StepWriter(path / "steps.csv" if path is not None else None)
     if fresh:
         steps.open(LOG_COLUMNS)
     heat = CsvWriter(path / "heat.csv" if path is not None else None)
-    return steps, heat, FrameWriter(run_dir, vtu, dt)
+    return steps, heat, FrameWriter(run_dir, vtu, dt, state_every)
 
 
 class HeatOutputs:
