@@ -302,7 +302,7 @@ def _boundaries(case, simulation, state, conductance, mesh, conductivity, width)
     (n_elements, d, d) is the continuum's K, whose normal component the half-cell correction
     takes: the mean vertical K_zz for the uniform coefficients (as they always had), n·K̄·n
     with each facet's normal for the field as the contacts sit."""
-    from coupling.boundary_field import boundary_field
+    from coupling.boundary_field import boundary_field, part_rows
     from fem_reference import ImposedTemperature, Robin
 
     contacts = case.compare.boundary == "contacts"
@@ -320,7 +320,9 @@ def _boundaries(case, simulation, state, conductance, mesh, conductivity, width)
             robin = boundary_conductance(state, conductance, name, normal, _measure(mesh, name))
             coefficient, contact_sum, perfect = robin.coefficient, robin.contact_sum, robin.perfect
             boundaries[name] = {"kind": "uniform", "coefficient": coefficient, "perfect": perfect,
-                                "contacts": contact_sum}  # fmt: skip
+                                "contacts": contact_sum, "contact_sum": contact_sum,
+                                "contact_count": int(np.count_nonzero(
+                                    part_rows(state, conductance, name)))}  # fmt: skip
         if contact_sum == 0.0:
             continue  # no contact conducts: adiabatic
         conditions[name] = (

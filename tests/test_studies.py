@@ -24,7 +24,14 @@ def test_every_shipped_study_loads_with_its_points():
     assert {p.stem for p in STUDIES} >= {"biot", "conductance_law", "resolution", "packed_bed"}
     for path in STUDIES:
         study = load_study(path)  # every point's case overrides validated
-        expected = math.prod(len(v) for v in tomllib.loads(path.read_text())["parameters"].values())
+        raw = tomllib.loads(path.read_text())
+        # [parameters] combine as a product, or zipped (combine = "zip"): one factor; a
+        # [zip] table is one more factor of its common length (coupling/sweep.py).
+        lengths = [len(v) for v in raw["parameters"].values()]
+        combine = raw["study"].get("combine", "product")
+        expected = math.prod(lengths) if combine == "product" else lengths[0]
+        if "zip" in raw:
+            expected *= len(next(iter(raw["zip"].values())))
         assert len(study.points) == expected, path.name
 
 
