@@ -46,7 +46,6 @@ __all__ = [
     "register",
     "run_verdict",
     "unit_of",
-    "verdict",
     "write_report",
 ]
 
@@ -216,13 +215,6 @@ def run_verdict(run: RunData) -> dict:
     from coupling.verdict import verdict
 
     return {**verdict(run.metrics, case), "recomputed": True}
-
-
-def verdict(run: RunData) -> dict:
-    """The former name of :func:`run_verdict` (with its ``computed_by_report`` key): the
-    same single verdict, for callers written before the rename."""
-    result = run_verdict(run)
-    return {**result, "computed_by_report": result["recomputed"]}
 
 
 def _upgrade(result: dict) -> dict:
