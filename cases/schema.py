@@ -291,6 +291,17 @@ class PunchSpec:
         0.0, unit="s", check=nonnegative,
         doc="the punch's temperature ramps linearly from the bed's over this time (0: a step)",
     )  # fmt: skip
+    temperature_from: float = key(
+        0.0, unit="s", check=nonnegative,
+        doc="heat time at which the punch's step (or ramp) starts; before it the punch is at the"
+        " bed's temperature (a lid resting on the bed through a settling period)",
+    )  # fmt: skip
+    capacity: bool = key(
+        False,
+        doc="true: the punch is a body of heat capacity m·c_p (its mass, its material's c_p),"
+        " at `temperature` when the heating starts, cooling by the heat it gives (its"
+        " temperature in heat.csv as `punch_temperature`); false: a reservoir",
+    )
     drive: str = key(
         "velocity",
         check=one_of("velocity", "force"),
@@ -510,10 +521,12 @@ class CompareSpec:
         "(coupling.virtual.virtual_conductivity_field)",
     )  # fmt: skip
     boundary: str = key(
-        "uniform", check=one_of("uniform", "contacts"),
-        doc="the punch's and walls' Robin coefficients: 'uniform', each part's ΣH spread evenly "
-        "over it; 'contacts', a field along the part where its contacts sit "
-        "(coupling.boundary_field.boundary_field)",
+        "contacts", check=one_of("uniform", "contacts"),
+        doc="the punch's and walls' Robin coefficients: 'contacts', a field along each part "
+        "where its contacts sit, each contact's H kernel-smoothed, the half-cell correction "
+        "per facet (coupling.boundary_field.boundary_field; issue 18 measured it right where "
+        "few contacts conduct); 'uniform', each part's ΣH spread evenly over it "
+        "(coupling.homogenise.boundary_conductance)",
     )  # fmt: skip
     relative_l2: float = key(
         0.2, unit="-", check=positive,

@@ -193,20 +193,23 @@ def test_the_fem_punch_follows_the_dem_temperature_ramp():
     )
 
 
-def test_the_boundary_coefficients_conduct_what_their_contacts_do(smoke):
+def test_boundaries_as_the_contacts_sit_by_default(smoke):
     case, result, _ = smoke
-    assert case.compare.boundary == "uniform"  # the default until the regime study decides
+    assert case.compare.boundary == "contacts"
     for name, part in result.metrics["boundaries"].items():
-        assert part["kind"] == "uniform", name
-        assert part["contacts"] >= 0 and (part["perfect"] or part["coefficient"] >= 0)
+        assert part["kind"] == "contacts", name
+        if part["contacts"] > 0:
+            # The field before the half-cell correction carries exactly the contacts' ΣH
+            # (coupling/boundary_field.py: facet constants, integrated exactly).
+            assert part["raw_integral"] == pytest.approx(part["contacts"], rel=1e-12)
 
 
 @pytest.mark.slow
 def test_the_continuum_options_on_one_dem_run():
     # compare.conductivity = "virtual" scales K by the DEM's own conductivity over the
     # affine one (below 1 on a disordered bed: the affine K is an upper bound, DESIGN.md;
-    # issue 18 measured 8–10 % below on this bed); compare.boundary = "contacts" the
-    # coefficient fields of coupling/boundary_field.py.
+    # issue 18 measured 8–10 % below on this bed); compare.boundary = "uniform" the former
+    # coefficients, each part's ΣH spread evenly.
     from cases import load_case
     from coupling.compare import compare, run_dem
 
@@ -214,7 +217,7 @@ def test_the_continuum_options_on_one_dem_run():
     dem = run_dem(load_case(FLAGSHIP, overrides))
     results = {}
     for extra in (["compare.conductivity=affine"], ["compare.conductivity=virtual"],
-                  ["compare.boundary=contacts"]):  # fmt: skip
+                  ["compare.boundary=uniform"]):  # fmt: skip
         metrics = compare(load_case(FLAGSHIP, [*overrides, *extra]), dem=dem).metrics
         ledger = metrics["ledgers"]["fem"]
         assert abs(ledger["residual"]) < 1e-8 * ledger["terms"]["punch"]
@@ -222,9 +225,9 @@ def test_the_continuum_options_on_one_dem_run():
     ratio = results["compare.conductivity=virtual"]["conductivity"]["ratio"]
     assert all(0.5 < r < 1.0 for r in ratio)
     assert results["compare.conductivity=affine"]["conductivity"] == {"mode": "affine"}
-    for name, part in results["compare.boundary=contacts"]["boundaries"].items():
-        assert part["kind"] == "contacts", name
-        if part["contacts"] > 0:
-            # The field before the half-cell correction carries exactly the contacts' ΣH
-            # (coupling/boundary_field.py: facet constants, integrated exactly).
-            assert part["raw_integral"] == pytest.approx(part["contacts"], rel=1e-12)
+    uniform = results["compare.boundary=uniform"]["boundaries"]
+    assert {part["kind"] for part in uniform.values()} == {"uniform"}
+    # Both modes carry the same ΣH per part (the contacts' conductances, counted once).
+    contacts = results["compare.conductivity=affine"]["boundaries"]
+    for name, part in uniform.items():
+        assert part["contact_sum"] == pytest.approx(contacts[name]["contact_sum"], rel=1e-12)
