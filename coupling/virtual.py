@@ -28,6 +28,13 @@ What the experiment does with a scene that is not a conductivity sample:
   end or none) are removed from the system — it would be singular otherwise — and from the
   gradient's fit, and counted (``removed``, of which ``isolated`` have no conducting
   contact at all).
+
+Measured on the flagship bed at the freeze (the held velocity punch): K_DEM/K_affine = 0.93
+across and 0.91 down under the Hertz law (3 particles removed across), 0.92 and 0.90 with
+``hertz+gas_gap``; with the ``constant`` law at its default tolerance (1247 of 2371 near
+pairs conduct, 56 particles isolated, 90 removed across) 0.59 and 0.40 — a network near
+its percolation threshold, where the affine bound is far off. On ``punch_3d`` (Hertz)
+0.94, 0.95 across and 0.92 down.
 """
 
 from __future__ import annotations
