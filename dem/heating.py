@@ -22,7 +22,7 @@ import numpy as np
 from cases.loader import Case
 from dem.air import air_properties, convection_coefficient
 from dem.conductance import ConductanceLaw, contact_conductance
-from dem.contacts import SPHERE_PUNCH
+from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
 from dem.errors import InputError
 from dem.radiation import radiation_conductance
 from dem.scene import Scene
@@ -215,8 +215,21 @@ class HeatModel:
         punch_schedule = None
         if scene.punch is not None:
             punch_schedule = TemperatureSchedule(
-                bed, case.punch.temperature, case.punch.temperature_ramp
-            )
+                bed, case.punch.temperature, case.punch.temperature_ramp,
+                start=case.punch.temperature_from,
+            )  # fmt: skip
+        #: m·c_p of a punch that is a body (``punch.capacity``) [J/K], or None.
+        self.punch_capacity = None
+        if scene.punch is not None and case.punch.capacity:
+            spec = case.punch
+            if spec.temperature_ramp > 0 or spec.temperature_from > 0:
+                raise InputError(
+                    "punch.capacity", True,
+                    "a punch with a heat capacity starts at punch.temperature: "
+                    "punch.temperature_ramp and punch.temperature_from must be 0",
+                )  # fmt: skip
+            material = scene.materials.materials[scene.punch.material]
+            self.punch_capacity = scene.punch.mass * material.heat_capacity
         self.stepper = ThermalStepper(
             scene,
             ThermalParameters(integrator=heat.integrator),
@@ -229,6 +242,7 @@ class HeatModel:
                 limit,
             ),
             on_warning=self._warn_once,  # Crank–Nicolson beyond its monotone steps: in run.log
+            punch_capacity=self.punch_capacity,
         )
         if self.held is not None:
             self.stepper.ledger.reservoirs["held"] = 0.0
@@ -333,9 +347,36 @@ class HeatModel:
         self.probes = probe_particles(self.scene, self.case.heat.probe_depths) | points
 
     def freeze(self, normal_force: np.ndarray) -> HeatNetwork:
-        """Fix the network under the given (averaged) contact forces [N]."""
+        """Fix the network under the given (averaged) contact forces [N]; the log says how
+        many particles each reservoir touches and what they conduct."""
         self._frozen_force = normal_force
-        return self.build_network(normal_force)
+        network = self.build_network(normal_force)
+        for name, (count, total) in self.reservoir_contacts().items():
+            if count:
+                self.info("heat: %s: %d conducting contacts, ΣH = %.4g W/K", name, count, total)
+        return network
+
+    def reservoir_contacts(self) -> dict[str, tuple[int, float]]:
+        """Per reservoir (each wall, the punch — a lid —, the held particles): the number
+        of its contacts that conduct (H > 0) in the current network and their sum ΣH [W/K]
+        (radiation included when on). Empty before a network exists."""
+        network = self.network
+        if network is None:
+            return {}
+        total = network.conductance + network.radiation
+        on = total > 0
+        out = {}
+        walls = network.kind == SPHERE_WALL
+        for k, name in enumerate(network.wall_names):
+            rows = on & walls & (network.antagonist == k)
+            out[name] = (int(rows.sum()), float(total[rows].sum()))
+        rows = on & (network.kind == SPHERE_PUNCH)
+        out["punch"] = (int(rows.sum()), float(total[rows].sum()))
+        if self.held is not None:
+            pairs = network.kind == SPHERE_SPHERE
+            one = pairs & on & (network.held[network.candidate] != network.held[network.antagonist])
+            out["held"] = (int(one.sum()), float(total[one].sum()))
+        return out
 
     @property
     def frozen_force(self) -> np.ndarray:
@@ -393,7 +434,11 @@ class HeatModel:
     def columns(self) -> tuple[str, ...]:
         names = [f"reservoir_{name}" for name in self.stepper.ledger.reservoirs]
         probes = [f"T_{name}" for name in (*self.probes, *self.regions)]
-        return ("time", "stored", *names, "air", "radiated", "residual", "punch_heat_flow", *probes)
+        body = ("punch_temperature",) if self.punch_capacity is not None else ()
+        return (
+            "time", "stored", *names, "air", "radiated", "residual", "punch_heat_flow", *body,
+            *probes,
+        )  # fmt: skip
 
     def row(self) -> dict[str, float]:
         ledger = self.stepper.ledger
@@ -402,6 +447,8 @@ class HeatModel:
         values |= {f"reservoir_{name}": value for name, value in ledger.reservoirs.items()}
         values |= {"air": ledger.air, "radiated": ledger.radiated, "residual": ledger.residual}
         values["punch_heat_flow"] = self.punch_heat_flow()
+        if self.punch_capacity is not None:
+            values["punch_temperature"] = self.stepper.punch_temperature
         values |= {f"T_{name}": float(temperature[index]) for name, index in self.probes.items()}
         values |= {
             f"T_{name}": float(temperature[index].mean()) for name, index in self.regions.items()

@@ -339,6 +339,11 @@ class ThermalStepper:
         sub-steps, so the caller can log it
     on_warning : called with a message when a step is beyond Crank–Nicolson's monotonicity
         limit (once per stepper); None: a Python ``RuntimeWarning``
+    punch_capacity : m·c_p of a punch that is a body, not a reservoir [J/K], or None. Its
+        temperature starts at ``punch_schedule(0)`` and falls, after each (sub-)step, by the
+        heat it gave over that step divided by m·c_p (the ledger's own increment): lagged by
+        one step, so T_p(t) = T_p(0) − Q_punch(t)/(m·c_p) holds to round-off, and the lag is
+        small while Δt ≪ m·c_p/ΣH of its contacts
     """
 
     def __init__(
@@ -350,8 +355,14 @@ class ThermalStepper:
         air_temperature: float,
         on_substep: Callable[[int, float], None] | None = None,
         on_warning: Callable[[str], None] | None = None,
+        punch_capacity: float | None = None,
     ) -> None:
         self.scene = scene
+        self.punch_capacity = punch_capacity
+        #: The temperature of a capacity punch now [K] (None: the punch is a reservoir).
+        self.punch_temperature = (
+            None if punch_capacity is None or punch_schedule is None else punch_schedule(0.0)
+        )
         self.parameters = parameters
         self.wall_schedules = wall_schedules
         self.punch_schedule = punch_schedule
@@ -378,6 +389,7 @@ class ThermalStepper:
             "time": self.time,
             "steps": self.steps,
             "max_substeps": self.max_substeps,
+            "punch_temperature": self.punch_temperature,
             "initial": self.initial.copy(),
             "ledger": {
                 "reservoirs": dict(ledger.reservoirs),
@@ -398,6 +410,8 @@ class ThermalStepper:
         self.time = float(state["time"])
         self.steps = int(state["steps"])
         self.max_substeps = int(state["max_substeps"])
+        if state.get("punch_temperature") is not None:
+            self.punch_temperature = float(state["punch_temperature"])
         self.initial = initial.copy()
         ledger = state["ledger"]
         self.ledger = EnergyLedger(
@@ -411,6 +425,8 @@ class ThermalStepper:
     def reservoir_temperatures(self, time: float) -> tuple[np.ndarray, float]:
         walls = np.array([schedule(time) for schedule in self.wall_schedules])
         punch = self.punch_schedule(time) if self.punch_schedule is not None else np.nan
+        if self.punch_temperature is not None:
+            punch = self.punch_temperature  # a body: its own temperature, whatever the time
         return walls, punch
 
     def step(self, network: HeatNetwork, dt: float, integrator: str | None = None) -> None:
@@ -506,5 +522,7 @@ class ThermalStepper:
         )
         for name, value in reservoirs.items():
             self.ledger.reservoirs[name] = self.ledger.reservoirs.get(name, 0.0) + value
+        if self.punch_temperature is not None:
+            self.punch_temperature -= reservoirs["punch"] / self.punch_capacity
         self.ledger.air += air
         self.ledger.radiated += radiated
