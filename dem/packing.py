@@ -20,7 +20,7 @@ import numpy as np
 from cases.lattice import LatticeGeometry, lattice_geometry  # re-exported: the builder's
 from dem.errors import InputError
 
-__all__ = ["LatticeGeometry", "lattice_geometry", "loose_packing"]
+__all__ = ["LatticeGeometry", "core_packing_fraction", "lattice_geometry", "loose_packing"]
 
 
 def loose_packing(
@@ -94,3 +94,51 @@ def loose_packing(
         position[k, 1:] = centre + jitter[k] * (0.5 * spacing - r)
         x, previous_radius = x_next, r
     return position, radius
+
+
+def core_packing_fraction(
+    position: np.ndarray,
+    radius: np.ndarray,
+    box: np.ndarray,
+    margin: float | None = None,
+    samples: int = 2**17,
+) -> tuple[float, int]:
+    """Solid fraction of a bed's core, by counting the points of a quasi-random (Halton,
+    unscrambled: deterministic) point set that lie inside a particle (a 2D monolayer's
+    discs: the area fraction in the plane of the centres).
+
+    The core is the box less ``margin`` [m] from the side walls and the floor and below
+    the bed's top (the highest particle surface) by ``margin`` — the walls order the
+    packing within a diameter or two, and the top is ragged. Default margin: two mean
+    diameters. A low-discrepancy set, not a regular grid: a grid aligned with an ordered
+    packing aliases (+0.6 % on a square lattice at a twentieth of a diameter); the Halton
+    set's error falls nearly as 1/samples.
+
+    Returns
+    -------
+    (fraction, points): the solid fraction [-] and the number of points sampled (NaN and
+    0 when the core is empty: a bed shallower than two margins).
+    """
+    from scipy.spatial import cKDTree
+    from scipy.stats import qmc
+
+    position = np.asarray(position, dtype=np.float64)
+    radius = np.asarray(radius, dtype=np.float64)
+    box = np.asarray(box, dtype=np.float64)
+    if radius.size == 0:
+        return float("nan"), 0
+    diameter = 2.0 * float(radius.mean())
+    margin = 2.0 * diameter if margin is None else margin
+    top = float(np.max(position[:, -1] + radius))
+    low = np.full(box.shape, margin)
+    high = box - margin
+    high[-1] = top - margin
+    if np.any(high <= low):
+        return float("nan"), 0
+    points = low + (high - low) * qmc.Halton(d=box.size, scramble=False).random(samples)
+    k = min(8, radius.size)  # the nearest centres: one of them covers a covered point
+    distance, index = cKDTree(position).query(points, k=k)
+    distance = distance.reshape(samples, k)
+    index = index.reshape(samples, k)
+    inside = np.any(distance <= radius[index], axis=1)
+    return float(inside.mean()), samples
