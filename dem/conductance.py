@@ -64,6 +64,8 @@ __all__ = [
     "ConductanceLaw",
     "contact_conductance",
     "effective_radius",
+    "SemiInfiniteFit",
+    "fit_semi_infinite",
     "gas_gap_conductance",
     "hertz_coefficient",
     "pair_materials",
@@ -360,3 +362,85 @@ def contact_conductance(scene: Scene, law: ConductanceLaw, normal_force: np.ndar
     if gas is not None:
         conductance += gas
     return conductance
+
+
+@dataclass(frozen=True)
+class SemiInfiniteFit:
+    """The diffusivity of a bed fitted from probe histories (:func:`fit_semi_infinite`).
+
+    Attributes
+    ----------
+    diffusivity : α [m²/s]
+    offset : δ [m], the depth the surface resistance adds (0 when not fitted)
+    rms : root-mean-square residual in θ [-]
+    points : number of (time, probe) values fitted
+    """
+
+    diffusivity: float
+    offset: float
+    rms: float
+    points: int
+
+    def conductivity(self, volumetric_capacity: float) -> float:
+        """k = α ρc [W/(m·K)] for the bed's volumetric heat capacity ρc [J/(m³·K)]
+        ((1 − ε) ρ_s c_s for grains in a gas of negligible capacity)."""
+        return self.diffusivity * volumetric_capacity
+
+
+def fit_semi_infinite(
+    depth: np.ndarray,
+    time: np.ndarray,
+    theta: np.ndarray,
+    fit_offset: bool = True,
+    theta_min: float = 1e-3,
+) -> SemiInfiniteFit:
+    """Fit the semi-infinite solid's step response to probe histories.
+
+        θ(x, t) = erfc((x + δ) / (2 √(α t)))
+
+    (a surface stepped at t = 0 to θ = 1 above a body at θ = 0; Carslaw & Jaeger,
+    Conduction of Heat in Solids, 2nd ed., 1959, §2.4). δ ≥ 0 stands for a resistance
+    between the heated face and the bed (a lid's contacts: δ = k/h_contact), fitted with
+    ``fit_offset``, else 0. Least squares in θ over the values with θ ≥ ``theta_min`` in
+    at least one probe at that time (before the front arrives the data say nothing of α).
+
+    Parameters
+    ----------
+    depth : (n_probes,) depth of each probe below the heated face [m], ≥ 0
+    time : (n_times,) time since the step [s]; values ≤ 0 are left out
+    theta : (n_times, n_probes) (T − T_0)/(T_face − T_0) of each probe [-]
+
+    Raises
+    ------
+    ValueError
+        for shapes that disagree or fewer usable values than parameters.
+    """
+    from scipy.optimize import least_squares
+    from scipy.special import erfc
+
+    depth = np.asarray(depth, dtype=np.float64)
+    time = np.asarray(time, dtype=np.float64)
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.shape != (time.size, depth.size):
+        raise ValueError(f"theta has shape {theta.shape}, expected ({time.size}, {depth.size})")
+    use = (time > 0) & np.any(theta >= theta_min, axis=1)
+    t, values = time[use], theta[use]
+    if values.size < 2 + fit_offset:
+        raise ValueError("too few probe values after the front arrived to fit")
+    # A first guess from the deepest probe's half-rise: erfc(u) = 1/2 at u ≈ 0.4769.
+    scale = float(depth.max() if depth.max() > 0 else 1.0)
+    guess = scale**2 / (4.0 * 0.4769**2 * float(t.mean()))
+
+    def residual(parameters: np.ndarray) -> np.ndarray:
+        alpha = math.exp(parameters[0]) * guess
+        offset = parameters[1] * scale if fit_offset else 0.0
+        model = erfc((depth[None, :] + offset) / (2.0 * np.sqrt(alpha * t[:, None])))
+        return (model - values).ravel()
+
+    start = np.array([0.0, 0.0]) if fit_offset else np.array([0.0])
+    bounds = ([-20.0, 0.0], [20.0, 10.0]) if fit_offset else ([-20.0], [20.0])
+    result = least_squares(residual, start, bounds=bounds, xtol=1e-12, ftol=1e-12)
+    alpha = math.exp(result.x[0]) * guess
+    offset = float(result.x[1] * scale) if fit_offset else 0.0
+    rms = float(np.sqrt(np.mean(result.fun**2)))
+    return SemiInfiniteFit(diffusivity=alpha, offset=offset, rms=rms, points=int(values.size))

@@ -195,3 +195,51 @@ def test_state_every_writes_every_nth_heat_output_and_every_row(tmp_path):
         assert len(list(csv.DictReader(file))) == 5  # 0, 1000, …, 4000 s
     names = sorted(path.name for path in (run_dir.path / "state").glob("heat_*.h5"))
     assert names == ["heat_0000.h5", "heat_0002.h5", "heat_0004.h5"]
+
+
+# ---------------------------------------------------------------------- the erfc fit
+def test_the_semi_infinite_fit_recovers_a_known_diffusivity_and_offset():
+    from scipy.special import erfc
+
+    from dem.conductance import fit_semi_infinite
+
+    alpha, offset = 2.0e-6, 3.0e-3  # m²/s, m
+    depth = np.array([0.01, 0.03, 0.06])
+    time = np.linspace(0.0, 3600.0, 361)
+    with np.errstate(divide="ignore"):
+        theta = erfc((depth + offset) / (2.0 * np.sqrt(alpha * time[:, None])))
+    fit = fit_semi_infinite(depth, time, np.nan_to_num(theta))
+    # Exact data: the optimiser's own tolerance (1e-12 steps) leaves ~1e-8 of a relative error.
+    assert fit.diffusivity == pytest.approx(alpha, rel=1e-6)
+    assert fit.offset == pytest.approx(offset, rel=1e-5)
+    assert fit.rms < 1e-8
+
+
+def test_a_long_chain_held_at_one_end_diffuses_with_alpha_h_d2_over_c():
+    # Sphere 0 held 30 K above 59 others: a discrete semi-infinite rod of diffusivity
+    # α = H d²/C (d the spacing); probes 5, 10 and 15 spheres down.
+    count = 60
+    case = chain(
+        "heat.held_particles=[0]", "heat.held_temperatures_celsius=[50.0]",
+        "heat.convection=none", "heat.wall_conductance=0.0", "box.hot_walls=[]",
+        "heat.integrator=crank_nicolson", count=count,
+    )  # fmt: skip
+    from dem.conductance import fit_semi_infinite
+
+    scene, model = frozen_model(case)
+    t = scene.bodies.temperature
+    probes = np.array([5, 10, 15])
+    dt, times, history = 1.0, [], []
+    for k in range(1, 3001):
+        model.advance(dt)
+        if k % 50 == 0:
+            times.append(k * dt)
+            history.append((t[probes] - 293.15) / 30.0)
+    assert t[-1] - 293.15 < 1e-6  # the front never reached the far end: semi-infinite
+    d = 2.0 * R
+    fit = fit_semi_infinite(probes * d, np.array(times), np.array(history), fit_offset=False)
+    c = float(scene.bodies.heat_capacity[1])
+    expected = case.heat.constant_conductance * d**2 / c
+    # The lattice's discreteness: at 5–15 spacings the discrete solution differs from erfc
+    # by O((d/x)²) ≈ 1 %, measured 0.27 %; 3 % bounds it.
+    assert fit.diffusivity == pytest.approx(expected, rel=0.03)
