@@ -19,6 +19,7 @@ from typing import Any
 
 import tomli_w
 
+from cases.budget import check_case
 from cases.errors import InputError
 from cases.lattice import lattice_geometry
 from cases.schema import (
@@ -42,7 +43,7 @@ from cases.schema import (
     file_key,
 )
 
-__all__ = ["Case", "apply_override", "load_case", "parse_case", "write_case"]
+__all__ = ["MAGNITUDE", "Case", "apply_override", "load_case", "parse_case", "write_case"]
 
 
 def _lattice(tables: dict):
@@ -174,6 +175,8 @@ def parse_case(
 
 def apply_override(raw: dict, override: str) -> None:
     """Set ``section.key=value`` in the raw tables, in place."""
+    if not isinstance(override, str):
+        raise InputError("--set", override, "expected a string key=value")
     dotted, sep, value_text = override.partition("=")
     dotted = dotted.strip()
     if not sep or not dotted:
@@ -241,6 +244,7 @@ def _validate(raw: dict, source: Path | None) -> Case:
             _section(raw, "punch", PunchSpec, resolved, dim)
 
     _cross_checks(resolved, dim)
+    check_case(resolved)  # the memory and the steps it needs: refused before any allocation
     if resolved["particles"]["initial"] == "lattice":
         _lattice_conductances(raw, resolved)
     elif "lattice" not in raw:
@@ -307,6 +311,12 @@ def _fill(where: str, table: dict, spec: type, dim: int | None, resolved: dict) 
             raise InputError(path, value, reason)
         out[name] = value
     if spec is ContactLawsSpec:
+        for k, p in enumerate(out["pair"]):
+            if not isinstance(p, dict):
+                raise InputError(
+                    f"{where}.pair[{k}]", p,
+                    "must be a table [[contact_laws.pair]] with materials = [A, B]",
+                )  # fmt: skip
         out["pair"] = [
             _fill(f"{where}.pair[{k}]", p, PairSpec, dim, resolved)
             for k, p in enumerate(out["pair"])
@@ -324,6 +334,8 @@ def _check_type(path: str, value: object, f, dim: int | None) -> object:
             raise InputError(path, value, f"must have {dim} components (case.dim = {dim})")
         if not all(math.isfinite(v) for v in value):
             raise InputError(path, value, "every component must be finite (no NaN or inf)")
+        for k, v in enumerate(value):
+            _check_finite(f"{path}[{k}]", v)
         return [float(v) for v in value]
     if kind == "points":
         if not isinstance(value, list) or not all(
@@ -336,12 +348,17 @@ def _check_type(path: str, value: object, f, dim: int | None) -> object:
             )
         if not all(math.isfinite(v) for p in value for v in p):
             raise InputError(path, value, "every component must be finite (no NaN or inf)")
+        for k, p in enumerate(value):
+            for v in p:
+                _check_finite(f"{path}[{k}]", v)
         return [[float(v) for v in p] for p in value]
     if kind == "floats":
         if not isinstance(value, list) or not all(_is_number(v) for v in value):
             raise InputError(path, value, "must be a list of numbers")
         if not all(math.isfinite(v) for v in value):
             raise InputError(path, value, "every value must be finite (no NaN or inf)")
+        for k, v in enumerate(value):
+            _check_finite(f"{path}[{k}]", v)
         return [float(v) for v in value]
     if declared == "float":
         if not _is_number(value):
@@ -351,6 +368,8 @@ def _check_type(path: str, value: object, f, dim: int | None) -> object:
     if declared == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(path, value, "must be an integer")
+        if abs(value) > MAGNITUDE:
+            raise InputError(path, value, f"must be at most {MAGNITUDE:g} in magnitude")
         return value
     if declared == "bool":
         if not isinstance(value, bool):
@@ -371,15 +390,43 @@ def _is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
+#: Largest magnitude of a number in a case, and smallest of a non-zero one. The model
+#: multiplies up to about six of them (σ·T⁴·area, m·v², ρ·c_p·R³, impulses squared in the
+#: solver's residual); within 1e±50 such products stay inside float64's 1e±308, so an
+#: absurd value (a density of 1e300, a conductivity of 1e200, a step of 1e-300 s) is
+#: refused here, by name, rather than turning into NaN or inf mid-run (issue 14).
+MAGNITUDE = 1e50
+
+
 def _check_finite(path: str, value: float) -> None:
     if not math.isfinite(value):
         raise InputError(path, value, "must be finite (no NaN or inf)")
+    if value != 0 and not 1 / MAGNITUDE <= abs(value) <= MAGNITUDE:
+        raise InputError(
+            path, value,
+            f"must be 0 or of magnitude between {1 / MAGNITUDE:g} and {MAGNITUDE:g} "
+            "(beyond, the model's products overflow or vanish in double precision)",
+        )  # fmt: skip
 
 
 _PUNCH_PLACEHOLDERS = {"width": 1.0, "height": 1.0, "material": ""}
 
 
+def _check_smoke(smoke: list) -> None:
+    """``case.smoke``: overrides ``key=value`` (applied by ``--smoke`` before any
+    ``--set``), named as the case's own key when malformed."""
+    for k, entry in enumerate(smoke):
+        dotted = entry.partition("=")[0].strip() if isinstance(entry, str) else ""
+        if not isinstance(entry, str) or "=" not in entry or not dotted:
+            raise InputError(
+                f"case.smoke[{k}]",
+                entry,
+                "must be an override 'key=value', e.g. 'heat.duration=20'",
+            )
+
+
 def _cross_checks(resolved: dict, dim: int) -> None:
+    _check_smoke(resolved["case"]["smoke"])
     materials = resolved["materials"]
     particles = resolved["particles"]
     if particles["radius_min"] > particles["radius_max"]:

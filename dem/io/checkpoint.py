@@ -88,7 +88,7 @@ def read_checkpoint(path: str | os.PathLike) -> Checkpoint:
         checkpoint of a known version.
     """
     path = Path(path)
-    scene = read_state(path)
+    scene = read_state(path, ordered=True)  # a run continues from its table
     record = read_extra(path).get("checkpoint")
     if not isinstance(record, dict) or record.get("format") != CHECKPOINT_FORMAT:
         raise InputError(str(path), "/extra/checkpoint", "not a checkpoint (a plain state file?)")

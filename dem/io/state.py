@@ -15,8 +15,10 @@ checkpointing leaves the previous state intact, never a half-written file.
 
 from __future__ import annotations
 
+import errno
 import os
 import secrets
+import shutil
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import fields
@@ -26,16 +28,34 @@ import h5py
 import numpy as np
 
 from dem.bodies import Bodies, Material, MaterialTable, rot_dim
-from dem.contacts import CandidateTable
+from dem.contacts import (
+    SPHERE_PUNCH,
+    SPHERE_SPHERE,
+    SPHERE_WALL,
+    STATUS_NO_CONTACT,
+    STATUS_SLIP,
+    STATUS_STICK,
+    CandidateTable,
+)
 from dem.errors import InputError
-from dem.obstacles import Punch, PunchDrive, Walls
+from dem.obstacles import (
+    DRIVE_FORCE,
+    DRIVE_VELOCITY,
+    PUNCH_BOX,
+    PUNCH_CYLINDER,
+    Punch,
+    PunchDrive,
+    Walls,
+)
 from dem.scene import Scene
 
 __all__ = [
     "FORMAT",
     "SCHEMA",
     "VERSION",
+    "VALUE_CHECKS",
     "atomic_target",
+    "check_values",
     "read_extra",
     "read_state",
     "read_state_arrays",
@@ -174,6 +194,7 @@ def write_state(
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"write_state: scene field {key}: {exc}") from exc
             datasets.append((group_name, name, value, dtype, units))
+    _check_room(path, sum(value.nbytes for *_, value, _, _ in datasets))
     try:
         with atomic_target(path, durable=True) as tmp, h5py.File(tmp, "w") as file:
             file.attrs["format"] = FORMAT
@@ -187,6 +208,33 @@ def write_state(
                 _write_extra(file.create_group("extra"), extra, "extra")
     except OSError as exc:
         raise InputError(str(path), "/", f"cannot be written ({exc})") from exc
+
+
+#: Room asked for before writing a state file, as a factor of its scene arrays' bytes and
+#: a floor [bytes]: HDF5's metadata and checksums and a checkpoint's ``extra`` group come
+#: on top (the committed 1000-particle packed state is 594600 bytes for 489216 bytes of
+#: arrays); a generous margin, so that a disk this refuses is truly nearly full.
+ROOM_FACTOR = 3.0
+ROOM_FLOOR = 4 * 2**20
+
+
+def _check_room(path: Path, nbytes: int) -> None:
+    """Refuse to start a state file the disk has no room for: HDF5 on a full disk fails
+    with a dozen tracebacks, and once (a checkpoint at the start of a run) with a
+    segmentation fault (issue 14, finding 5), where this says it in one line."""
+    try:
+        free = shutil.disk_usage(path.parent).free
+    except OSError:
+        return  # the folder is missing: the write itself says so
+    needed = ROOM_FACTOR * nbytes + ROOM_FLOOR
+    if free < needed:
+        error = OSError(
+            errno.ENOSPC,
+            f"No space left on device ({free / 2**20:.3g} MiB free, about "
+            f"{needed / 2**20:.3g} MiB needed)",
+            str(path),
+        )
+        raise InputError(str(path), "/", f"cannot be written ({error.strerror})") from error
 
 
 def _scene_arrays(scene: Scene) -> dict[str, object]:
@@ -290,15 +338,18 @@ def _fsync(path: Path, flags: int) -> None:
 # Reading
 
 
-def read_state(path: str | os.PathLike) -> Scene:
+def read_state(path: str | os.PathLike, ordered: bool = False) -> Scene:
     """Rebuild the :class:`Scene` stored in a state file.
 
     Every array comes back with the values and dtype it was written with (bitwise), and
-    scalars as Python ``int`` / ``float``.
+    scalars as Python ``int`` / ``float``. The values are checked (:func:`check_values`):
+    a state that cannot be a scene is refused here, before anything uses it.
 
     Parameters
     ----------
     path : str or path-like
+    ordered : also require the candidate table sorted (:func:`check_values`): a state a
+        run starts or resumes from
 
     Raises
     ------
@@ -307,7 +358,7 @@ def read_state(path: str | os.PathLike) -> Scene:
         version, or lacks a dataset or has one of the wrong dtype or shape.
     """
     with _open(path) as file:
-        arrays = _read_checked(file, Path(path))
+        arrays = _read_checked(file, Path(path), ordered)
     dim = int(arrays["dim"])
     scalar = {key: value.item() for key, value in arrays.items() if np.ndim(value) == 0}
 
@@ -429,6 +480,8 @@ def _read_group(group: h5py.Group) -> dict[str, object]:
 def _open(path: str | os.PathLike) -> Iterator[h5py.File]:
     """Open a state file for reading, turning h5py's errors into InputError."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(str(path), "/", "is a directory, not a state file")
     if not path.is_file():
         raise InputError(str(path), "/", "no such file")
     try:
@@ -444,7 +497,7 @@ def _open(path: str | os.PathLike) -> Iterator[h5py.File]:
             raise InputError(str(path), "/", f"damaged HDF5 file ({exc})") from exc
 
 
-def _read_checked(file: h5py.File, path: Path) -> dict[str, np.ndarray]:
+def _read_checked(file: h5py.File, path: Path, ordered: bool = False) -> dict[str, np.ndarray]:
     """Check format, version, dtypes and shapes; return the layout's datasets (+ ``dim``)."""
     fmt = file.attrs.get("format")
     if isinstance(fmt, bytes):
@@ -492,7 +545,160 @@ def _read_checked(file: h5py.File, path: Path) -> dict[str, np.ndarray]:
                 arrays[key] = _load(node)
             except (OSError, UnicodeDecodeError) as exc:  # corrupt chunk, bad bytes
                 raise InputError(str(path), f"/{key}", f"cannot be read ({exc})") from exc
+    check_values(arrays, path, ordered)
     return arrays
+
+
+# --------------------------------------------------------------------------------------
+# Values
+
+
+def _finite(low: float | None = None, strict: bool = False, allow_inf: bool = False):
+    """A value test: no NaN, finite unless ``allow_inf`` (+inf only), above ``low``."""
+
+    def test(value: np.ndarray, sizes: dict) -> tuple[np.ndarray, str]:
+        bad = np.isnan(value) | (np.isinf(value) if not allow_inf else np.isneginf(value))
+        what = "finite" if not allow_inf else "a number (not NaN)"
+        if low is not None:
+            bad |= value <= low if strict else value < low
+            what += f" and {'>' if strict else '>='} {low:g}"
+        return bad, f"must be {what}"
+
+    return test
+
+
+def _index(size: str, low: int = 0):
+    """A value test: an integer in [low, sizes[size])."""
+
+    def test(value: np.ndarray, sizes: dict) -> tuple[np.ndarray, str]:
+        bad = (value < low) | (value >= sizes[size])
+        return bad, f"must be an index in [{low}, {sizes[size]}) ({size} = {sizes[size]})"
+
+    return test
+
+
+def _codes(*codes: int):
+    def test(value: np.ndarray, sizes: dict) -> tuple[np.ndarray, str]:
+        return ~np.isin(value, codes), f"must be one of {', '.join(map(str, codes))}"
+
+    return test
+
+
+#: What each dataset's values must be (beyond its dtype and shape): ``group/name`` -> a
+#: test of the array (or of the array and the sizes) returning (bad mask, what was
+#: expected). A packed state or a checkpoint is read before anything is written, so a NaN
+#: clock, a negative step or a candidate naming a body that does not exist is refused
+#: there, naming the file and the dataset, never mid-run (issue 14, finding 1).
+VALUE_CHECKS: dict[str, object] = {
+    "scene/box": _finite(0.0, strict=True),
+    "scene/gravity": _finite(),
+    "scene/time": _finite(0.0),
+    "scene/step": lambda v, sizes: (v < 0, "must be >= 0"),
+    "scene/air_temperature": _finite(0.0, strict=True),
+    "bodies/position": _finite(),
+    "bodies/velocity": _finite(),
+    "bodies/spin": _finite(),
+    "bodies/radius": _finite(0.0, strict=True),
+    "bodies/material": _index("M"),
+    # Infinite mass, inertia or capacity: a body held fixed (in place or in temperature).
+    "bodies/mass": _finite(0.0, strict=True, allow_inf=True),
+    "bodies/inertia": _finite(0.0, strict=True, allow_inf=True),
+    "bodies/temperature": _finite(0.0, strict=True),
+    "bodies/heat_capacity": _finite(0.0, strict=True, allow_inf=True),
+    **{f"materials/{name}": _finite() for name in _MATERIAL_FIELDS},
+    "materials/density": _finite(0.0, strict=True),
+    "materials/young_modulus": _finite(0.0, strict=True),
+    "materials/conductivity": _finite(0.0),
+    "materials/heat_capacity": _finite(0.0, strict=True),
+    "materials/friction": _finite(0.0),
+    "materials/restitution": lambda v, sizes: (~((v >= 0) & (v <= 1)), "must be in [0, 1]"),
+    "walls/normal": _finite(),
+    "walls/offset": _finite(),
+    "walls/material": _index("M"),
+    "walls/temperature": _finite(0.0, strict=True),
+    "punch/shape": _codes(PUNCH_BOX, PUNCH_CYLINDER),
+    "punch/centre": _finite(),
+    "punch/half": _finite(0.0, strict=True),
+    "punch/velocity": _finite(),
+    "punch/material": _index("M"),
+    "punch/temperature": _finite(0.0, strict=True),
+    "punch/mass": _finite(0.0, strict=True, allow_inf=True),
+    "punch/drive_mode": _codes(DRIVE_VELOCITY, DRIVE_FORCE),
+    "punch/drive_speed": _finite(),
+    "punch/drive_depth": _finite(),
+    "punch/drive_force": _finite(),
+    "candidates/kind": _codes(SPHERE_SPHERE, SPHERE_WALL, SPHERE_PUNCH),
+    "candidates/candidate": _index("N"),
+    "candidates/gap": _finite(),
+    "candidates/normal": _finite(),
+    "candidates/point": _finite(),
+    "candidates/impulse": _finite(),
+    "candidates/status": _codes(STATUS_NO_CONTACT, STATUS_STICK, STATUS_SLIP),
+}
+
+
+def check_values(
+    arrays: Mapping[str, np.ndarray], path: str | os.PathLike, ordered: bool = False
+) -> None:
+    """Refuse a state whose values cannot describe a scene (:data:`VALUE_CHECKS`, and the
+    antagonist of each candidate a body of its kind).
+
+    Parameters
+    ----------
+    arrays : the layout's datasets by ``group/name`` (:func:`read_state_arrays`' keys)
+    path : the file, for the message
+    ordered : also require the candidate table sorted by (kind, candidate, antagonist)
+        without repeats, as the detector does (every table the workbench writes is; a run
+        restarting from the table needs it)
+
+    Raises
+    ------
+    InputError
+        naming the file, the dataset and entry, the value and what was expected.
+    """
+    path = str(path)
+    sizes = {
+        "N": len(arrays["bodies/radius"]),
+        "M": len(arrays["materials/name"]),
+        "W": len(arrays["walls/names"]),
+    }
+    for key, test in VALUE_CHECKS.items():
+        if key not in arrays:
+            continue  # an optional group (the punch) that is absent
+        value = np.asarray(arrays[key])
+        bad, expected = test(value, sizes)
+        bad = np.asarray(bad)
+        if bad.any():
+            where = np.argwhere(bad.reshape(value.shape) if value.ndim else bad[None])[0]
+            entry = value[tuple(where)] if value.ndim else value[()]
+            index = "" if value.ndim == 0 else "[" + ", ".join(map(str, where)) + "]"
+            raise InputError(f"{path}:/{key}{index}", entry.item(), expected)
+    kind, candidate, antagonist = (
+        np.asarray(arrays[f"candidates/{name}"]) for name in ("kind", "candidate", "antagonist")
+    )
+    sphere = kind == SPHERE_SPHERE
+    limit = np.where(sphere, sizes["N"], np.where(kind == SPHERE_WALL, sizes["W"], 1))
+    low = np.where(sphere, candidate + 1, 0)  # a sphere pair is listed once, i < j
+    bad = np.flatnonzero((antagonist < low) | (antagonist >= limit))
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(
+            f"{path}:/candidates/antagonist[{k}]", int(antagonist[k]),
+            f"must name a body of its kind {int(kind[k])} (a particle j > candidate "
+            f"{int(candidate[k])} below {sizes['N']}, a wall below {sizes['W']}, or 0 for the punch)",
+        )  # fmt: skip
+    if ordered and kind.size > 1:
+        keys = (kind * (sizes["N"] + 1) + candidate) * (
+            max(sizes["N"], sizes["W"]) + 1
+        ) + antagonist
+        bad = np.flatnonzero(np.diff(keys) <= 0)
+        if bad.size:
+            k = int(bad[0]) + 1
+            raise InputError(
+                f"{path}:/candidates[{k}]",
+                [int(kind[k]), int(candidate[k]), int(antagonist[k])],
+                "(kind, candidate, antagonist) must be strictly increasing down the table",
+            )
 
 
 def _load(node: h5py.Dataset) -> np.ndarray:

@@ -39,12 +39,14 @@ from dem.scene import Scene
 
 __all__ = [
     "RESUMABLE_CHANGES",
+    "TEMPORARIES",
     "changed_versions",
     "check_same_case",
     "compose",
     "decompose",
     "detector_state",
     "open_run",
+    "remove_stale_temporaries",
     "restore_detector",
     "restore_parts",
     "resume",
@@ -217,7 +219,26 @@ def open_run(
             "--resume", str(directory), "holds no checkpoint (state/checkpoint.h5) to resume from"
         )
     checkpoint = read_checkpoint(checkpoint_path)
+    remove_stale_temporaries(directory)
     return case, checkpoint, RunDirectory.reopen(directory)
+
+
+#: The temporary files an atomic write leaves when its process is killed mid-write
+#: (``dem.io.state.atomic_target``: ``.NAME.PID.HEX.tmp``), relative to the run directory.
+TEMPORARIES = ("state/.*.tmp", "vtk/.*.tmp", ".*.tmp")
+
+
+def remove_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files a killed run left in its directory (a run being resumed
+    is the only writer there); returns them."""
+    directory = Path(directory)
+    removed = []
+    for pattern in TEMPORARIES:
+        for path in directory.glob(pattern):
+            if path.is_file():
+                path.unlink(missing_ok=True)
+                removed.append(path)
+    return removed
 
 
 def resume(factory: Callable, directory: str | os.PathLike, case: Case | None = None):

@@ -4,13 +4,17 @@ Each is a function of the scene, the step's :class:`dem.nscd.StepReport` and the
 limits, with no state of its own; the simulation raises, warns or stops on what they say.
 
 * **Blow-up** (:func:`blow_up`): the first of :data:`STEP_CHECKS` that finds a problem
-  names it — a non-finite position or velocity, a particle faster than
+  names it — a non-finite position or velocity, a NaN solver residual or a non-finite
+  impulse or punch force, a particle faster than
   ``mechanics.max_speed``, the punch out of the box or too fast, an overlap deeper than
   ``mechanics.max_overlap`` × R_min. A new check is one more function in that tuple.
 * **Rest** (:func:`is_calm`): a step is calm when the kinetic energy per mass (with a
   force-driven punch's) is below ``run.rest_kinetic_energy``, a velocity-driven punch has
   arrived, and at most a fraction ``run.rest_contact_change`` of the loaded contacts
   appeared or disappeared; the bed is at rest after ``run.rest_steps`` calm steps in a row.
+* **Heat** (:func:`non_finite_temperature` after every heat step, :func:`ledger_problem`
+  at every heat output): a temperature or a ledger term that is not finite, a ledger whose
+  residual exceeds :data:`LEDGER_BOUND` of its scale.
 * **Early signs**: :func:`sustained_overlap` (the overlap a step's law violation sustains,
   warned about beyond :data:`OVERLAP_WARNING` of the limit) and :func:`needed_skin` (the
   candidate table's skin a step's reach calls for, beyond :data:`REACH_LIMIT`).
@@ -18,6 +22,7 @@ limits, with no state of its own; the simulation raises, warns or stops on what 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -25,24 +30,34 @@ import numpy as np
 
 from cases.loader import Case
 from dem.contacts import KIND_NAMES
+from dem.errors import RunError
 from dem.nscd import StepReport
 from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
 from dem.scene import Scene
 
 __all__ = [
+    "EXIT_WRITE_FAILED",
+    "LEDGER_BOUND",
+    "LEDGER_FLOOR",
     "OVERLAP_WARNING",
     "REACH_LIMIT",
     "STEP_CHECKS",
     "Limits",
     "RestCriterion",
+    "WriteError",
     "blow_up",
     "changed_fraction",
+    "idle_heating",
+    "idle_punch",
     "is_calm",
     "kinetic_energy",
+    "ledger_problem",
     "loaded_contacts",
     "needed_skin",
+    "non_finite_temperature",
     "punch_arrived",
     "sustained_overlap",
+    "write_failure",
 ]
 
 #: The overlap a step's law violation ε sustains, ε·Δt/β (dem.nscd's penetration bound),
@@ -51,6 +66,14 @@ __all__ = [
 OVERLAP_WARNING = 0.5
 #: The skin is raised when the reach of a step (dem.nscd.StepReport.reach) exceeds this.
 REACH_LIMIT = 0.8
+#: The heat ledger's residual may not exceed this fraction of its scale
+#: (dem.thermal.EnergyLedger.scale) at a heat output: 1000 times the worst closure the
+#: stress suite measured (1e-9 of the largest term on the flagship with a conductance
+#: contrast of 1e6, and after 1e5 steps; docs/stress.md), so round-off never trips it
+#: while a heat flow lost or counted twice (a part in a million of the heat moved) does.
+LEDGER_BOUND = 1e-6
+#: ... plus this many joules: a ledger that has moved no heat yet has a zero scale.
+LEDGER_FLOOR = 1e-12
 
 
 @dataclass(frozen=True)
@@ -105,6 +128,25 @@ def _non_finite(scene: Scene, report: StepReport, limits: Limits) -> str | None:
     return f"particle {bad[0]} has a non-finite position or velocity" if bad.size else None
 
 
+def _non_finite_solve(scene: Scene, report: StepReport, limits: Limits) -> str | None:
+    # A NaN residual or impulse (a density of 1e300 made every step's residual NaN, and the
+    # ledger report -1.9e283 J, with exit 0: issue 14, finding 2) stops the run at the step.
+    if math.isnan(report.residual):
+        return "the solver's residual is NaN"
+    impulse = scene.candidates.impulse
+    bad = np.flatnonzero(~np.isfinite(impulse).all(axis=1)) if impulse.size else impulse[:0]
+    if bad.size:
+        table = scene.candidates
+        k = int(bad[0])
+        return (
+            f"the impulse of candidate {table.candidate[k]} and antagonist "
+            f"{table.antagonist[k]} ({KIND_NAMES[table.kind[k]]}) is not finite"
+        )
+    if not math.isfinite(report.punch_force):
+        return "the punch force is not finite"
+    return None
+
+
 def _too_fast(scene: Scene, report: StepReport, limits: Limits) -> str | None:
     speed = np.sqrt(np.sum(scene.bodies.velocity**2, axis=1))
     if not speed.size:
@@ -153,6 +195,7 @@ def _overlap(scene: Scene, report: StepReport, limits: Limits) -> str | None:
 #: The blow-up checks, in the order they are tried: (scene, report, limits) -> problem or None.
 STEP_CHECKS: tuple[Callable[[Scene, StepReport, Limits], str | None], ...] = (
     _non_finite,
+    _non_finite_solve,
     _too_fast,
     _punch_left,
     _punch_too_fast,
@@ -168,6 +211,95 @@ def blow_up(scene: Scene, report: StepReport, limits: Limits) -> str | None:
         if problem is not None:
             return problem
     return None
+
+
+# ---------------------------------------------------------------------- heat
+def non_finite_temperature(temperature: np.ndarray) -> str | None:
+    """The first particle whose temperature [K] is NaN or infinite, as a phrase; None
+    when all are finite (checked after every heat step: O(N), a fraction of the step)."""
+    bad = np.flatnonzero(~np.isfinite(temperature))
+    if bad.size:
+        return f"the temperature of particle {bad[0]} is {temperature[bad[0]]}"
+    return None
+
+
+def ledger_problem(ledger, bound: float | None = None) -> str | None:
+    """What is wrong with an energy ledger (:class:`dem.thermal.EnergyLedger`): a term
+    that is not finite, or a residual (stored − supplied) beyond ``bound`` (default
+    :data:`LEDGER_BOUND`) of its scale; None when it closes. Checked at every heat output.
+    """
+    bound = LEDGER_BOUND if bound is None else bound
+    terms = {
+        "stored": ledger.stored,
+        "air": ledger.air,
+        "radiated": ledger.radiated,
+        **{f"reservoir {name}": value for name, value in ledger.reservoirs.items()},
+    }
+    for name, value in terms.items():
+        if not math.isfinite(value):
+            return f"the heat ledger's {name} term is {value} J"
+    scale = ledger.scale
+    if abs(ledger.residual) > bound * scale + LEDGER_FLOOR:
+        return (
+            f"the heat ledger does not close: residual {ledger.residual:.3g} J of "
+            f"{scale:.3g} J, more than {bound:g} of it (a heat flow counted wrong)"
+        )
+    return None
+
+
+# ---------------------------------------------------------------------- no physics
+def idle_punch(report: StepReport | None) -> str | None:
+    """A punch that carries no force at the end of its drive (the bed slumped away from
+    it — ``contact_laws.friction = 0`` —, or it never reached the bed), as a warning; None
+    when it bears on the bed."""
+    if report is None or report.punch_force > 0.0:
+        return None
+    return (
+        "punching: the punch carries no force at the end of its drive (punch force "
+        f"{abs(report.punch_force):.3g} N): it does not touch the bed (a frictionless bed slumps "
+        "away from it), so no heat passes from it by contact"
+    )
+
+
+def idle_heating(scene: Scene, heat) -> str | None:
+    """A heating in which the punch gave no heat (its ledger term exactly 0 J), as a
+    warning; None without a punch or when it gave some."""
+    if scene.punch is None or heat is None or heat.stepper is None:
+        return None
+    given = heat.stepper.ledger.reservoirs.get("punch")
+    if given is None or given != 0.0:
+        return None
+    return (
+        "heating: the punch delivered no heat (0 J over the heating): no contact of it "
+        "conducts (is the punch touching the bed? is the conductance law loaded?)"
+    )
+
+
+# ---------------------------------------------------------------------- write failures
+#: Exit code of a run stopped because an output could not be written (disk full,
+#: read-only, a file where a folder should be, an unencodable name).
+EXIT_WRITE_FAILED = 7
+
+
+class WriteError(RunError):
+    """An output of the run could not be written; the last checkpoint is intact (every
+    checkpoint is written atomically), so ``--resume`` continues from it once the cause
+    is fixed."""
+
+
+def write_failure(error: BaseException) -> WriteError | None:
+    """The :class:`WriteError` for an OSError raised while writing an output (directly,
+    or as the cause of the InputError :func:`dem.io.state.write_state` raises), as one
+    line naming the file and the cause; None for any other error."""
+    cause = error if isinstance(error, OSError) else error.__cause__
+    if not isinstance(cause, OSError):
+        return None
+    name = cause.filename if cause.filename is not None else getattr(error, "field", "?")
+    reason = cause.strerror or str(cause)
+    return WriteError(
+        f"cannot write {name} ({reason}); the last checkpoint is kept: resume with "
+        "--resume once there is room (or the directory is writable)"
+    )
 
 
 def sustained_overlap(report: StepReport, limits: Limits) -> float:

@@ -1,15 +1,22 @@
 """Stopping a run cleanly on a signal, and what the stop leaves behind.
 
 While a run runs in the main thread, :class:`StopRequest` catches the signals of
-:data:`SIGNALS` (Ctrl-C's SIGINT). The first only asks the run to stop: the loop finishes
-its step and, at the next clean point, raises :class:`KeyboardInterrupt`; the run then
-writes a checkpoint and ``state/interrupted.h5`` (:func:`keep_interrupted_state`), seals
-its outputs and says how to resume. A second signal raises at once (the handler the run
-found is put back), inside a step: the last checkpoint is then what a resume continues
-from. A signal someone else already handles (a Dask worker, a debugger) is left to them.
+:data:`SIGNALS`: Ctrl-C's SIGINT and SIGTERM (what a batch scheduler, ``kill`` or a
+container stop sends). The first only asks the run to stop: the loop finishes its step
+and, at the next clean point, raises :class:`KeyboardInterrupt`; the run then writes a
+checkpoint and ``state/interrupted.h5`` (:func:`keep_interrupted_state`), seals its
+outputs and says how to resume. A second signal raises at once, inside a step: the last
+checkpoint is then what a resume continues from. :attr:`StopRequest.signal` says which
+signal stopped the run, for the exit code (130 for SIGINT, 143 for SIGTERM, as a shell
+reports them: :data:`EXIT_CODES`).
 
-Adding a signal (SIGTERM, what a batch scheduler sends) is one entry of :data:`SIGNALS`;
-:attr:`StopRequest.signal` says which one stopped the run, for the exit code.
+The run takes a signal over only from the handler a plain process has
+(:data:`SIGNALS`: Python's ``default_int_handler`` for SIGINT, or the system default
+``SIG_DFL`` — which a library such as gmsh may leave behind —, ``SIG_DFL`` for SIGTERM)
+and puts that one back at the end. A signal someone else handles (a Dask worker, a
+debugger) is left to them, and an ignored one (``SIG_IGN``: a process started in the
+background of a non-interactive shell, under ``nohup`` or by some CI runners, inherits
+SIGINT ignored) stays ignored: the run says so in its log (:attr:`StopRequest.left`).
 """
 
 from __future__ import annotations
@@ -23,15 +30,20 @@ from pathlib import Path
 
 from dem.rundir import RunDirectory
 
-__all__ = ["SIGNALS", "StopRequest", "keep_interrupted_state"]
+__all__ = ["EXIT_CODES", "SIGNALS", "StopRequest", "keep_interrupted_state"]
 
-#: The signals a run turns into a stop request, each with the handler it expects to find
-#: (it takes over only from that one, and puts it back for a second signal).
-SIGNALS: dict[signal.Signals, object] = {signal.SIGINT: signal.default_int_handler}
+#: The signals a run turns into a stop request, each with the handlers it takes over from
+#: (a plain process's; any other is someone else's, and is left alone).
+SIGNALS: dict[signal.Signals, tuple[object, ...]] = {
+    signal.SIGINT: (signal.default_int_handler, signal.SIG_DFL),
+    signal.SIGTERM: (signal.SIG_DFL,),
+}
+#: The exit code of a run each signal stopped: 128 + the signal's number, as a shell reports.
+EXIT_CODES: dict[signal.Signals, int] = {number: 128 + int(number) for number in SIGNALS}
 
 _MESSAGE = (
     "\ninterrupt: the run stops after this step and saves its state "
-    "(Ctrl-C again to stop at once)\n"
+    "(the same signal again to stop at once)\n"
 )
 
 
@@ -42,21 +54,31 @@ class StopRequest:
     ----------
     requested : a signal arrived since :meth:`install`
     signal : the first signal that arrived, or None
+    left : the signals :meth:`install` left alone, with what handles them ("ignored", or
+        the handler's name), for the run's log
     """
 
     def __init__(self) -> None:
         self.requested = False
         self.signal: signal.Signals | None = None
+        self.left: dict[signal.Signals, str] = {}
         self._previous: dict[signal.Signals, object] = {}
 
     def install(self) -> None:
         """In the main thread, make the first of each of :data:`SIGNALS` a stop request."""
+        self.left.clear()
         if threading.current_thread() is not threading.main_thread():
             return
-        for number, default in SIGNALS.items():
+        for number, plain in SIGNALS.items():
             current = signal.getsignal(number)
-            if current is not default:
-                continue  # someone else handles it: leave it
+            if not any(current is handler for handler in plain):
+                # Someone else handles it, or it is ignored: leave it.
+                self.left[number] = (
+                    "ignored"
+                    if current is signal.SIG_IGN
+                    else getattr(current, "__qualname__", repr(current))
+                )
+                continue
             self._previous[number] = current
             signal.signal(number, self._request)
 
@@ -70,8 +92,14 @@ class StopRequest:
         self.requested = True
         if self.signal is None:
             self.signal = signal.Signals(number)
-        signal.signal(number, SIGNALS[signal.Signals(number)])  # a second one: at once
-        sys.stderr.write(_MESSAGE)
+        signal.signal(number, _at_once)  # a second one: at once
+        name = signal.Signals(number).name
+        sys.stderr.write(_MESSAGE.replace("interrupt:", f"interrupt ({name}):"))
+
+
+def _at_once(number: int, frame) -> None:
+    """A second signal: stop inside the step (the last checkpoint is kept)."""
+    raise KeyboardInterrupt
 
 
 def keep_interrupted_state(

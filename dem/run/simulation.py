@@ -34,7 +34,7 @@ from cases.loader import Case
 from dem._config import deterministic
 from dem.build import place_punch
 from dem.detection import Detector
-from dem.errors import RunError
+from dem.errors import InputError, RunError
 from dem.heating import HeatModel
 from dem.io.checkpoint import Checkpoint
 from dem.io.state import write_state
@@ -74,6 +74,8 @@ class Simulation:
     checkpoint_every : wall time between periodic checkpoints [s] (0: none),
         ``run.checkpoint_every``
     checkpoints : checkpoints written by this process
+    idle : what the run found to have no physics (a punch that carries no force, a
+        heating the punch gives no heat to), each also warned in the log
     """
 
     def __init__(
@@ -126,6 +128,7 @@ class Simulation:
         self.checkpoints = 0
         self._last_checkpoint = time.perf_counter()
         self._stop = StopRequest()
+        self.idle: list[str] = []  # warnings of a scene with no physics (the summary's)
         self._clean = False  # True while at a clean point
         self._bar: Progress | None = None
         self._observers = Observers()
@@ -230,6 +233,8 @@ class Simulation:
             a blow-up, a bed that does not settle, a heat step that fails.
         """
         self._stop.install()
+        for number, handler in self._stop.left.items():
+            self._info("%s is %s in this process: it will not stop the run", number.name, handler)
         try:
             self._run_stages()
             if self._stop.requested:  # Ctrl-C after the last clean point: the run is complete
@@ -237,6 +242,11 @@ class Simulation:
         except KeyboardInterrupt:
             self._interrupted()
             raise
+        except (OSError, InputError) as error:
+            failure = guards.write_failure(error)
+            if failure is None:
+                raise
+            raise failure from None
         finally:
             self._stop.uninstall()
             self._close_bar()
@@ -294,6 +304,7 @@ class Simulation:
             self.progress.punch_at_rest = self.advance(
                 "punching", drive_punch=True, limit=duration, heat=True
             ).at_rest
+            self._say_if_idle(guards.idle_punch(self.last_report))
         elif plan["motion"]:
             self.progress.punch_at_rest = self.advance(
                 "mechanics", drive_punch=False, limit=duration, heat=True, until_rest=False
@@ -315,7 +326,15 @@ class Simulation:
                     "heating", drive_punch=True, limit=heat.duration, heat=True, until_rest=False
                 )
             self.messages.ledger(self.heat)
+            self._say_if_idle(guards.idle_heating(self.scene, self.heat))
         self._enter("finishing")
+
+    def _say_if_idle(self, problem: str | None) -> None:
+        """Warn of a scene with no physics (:func:`dem.run.guards.idle_punch`,
+        :func:`~dem.run.guards.idle_heating`), and keep it for the summary (:attr:`idle`)."""
+        if problem is not None:
+            self.idle.append(problem)
+            self._warn("%s", problem)
 
     def _enter(self, stage: str, checkpoint: bool = False) -> None:
         """Start ``stage`` (its loop not begun): a clean point."""
@@ -492,6 +511,14 @@ class Simulation:
             raise RunError(
                 f"heat: {error} at t = {self.heat.stepper.time:.4g} s; the last good state is {where}"
             ) from None
+        problem = guards.non_finite_temperature(self.scene.bodies.temperature)
+        if problem is not None:
+            self.scene.bodies.temperature[:] = before
+            where = self.frames.write_last_good(self.scene)
+            raise RunError(
+                f"heat: {problem} after the step to t = {self.heat.stepper.time:.4g} s; the last "
+                f"good state is {where}"
+            )
         if self.outputs.due(self.heat.stepper.time):
             self._heat_output()
 
@@ -510,6 +537,12 @@ class Simulation:
         self._heat_output()
 
     def _heat_output(self) -> None:
+        problem = guards.ledger_problem(self.heat.stepper.ledger)
+        if problem is not None:
+            where = self.frames.write_last_good(self.scene)
+            raise RunError(
+                f"heat: {problem} at t = {self.heat.stepper.time:.4g} s; the state is {where}"
+            )
         row = self.heat.row()
         self.heat_log.write(row)
         entry = self.outputs.add(row, self.scene.bodies.temperature)

@@ -1,0 +1,340 @@
+"""Nothing wrong passes silently (issue 14): each of its findings, refused or reported.
+
+Every test here failed before the issue's work (the finding's number in its name's
+comment) and passes now: bad packed states, absurd values and sizes are refused before the
+run directory exists, with one line naming the file or key; non-finite numbers stop the
+run as a RunError at their step; a scene with no physics says so; write failures are one
+line and the checkpoint stays resumable; SIGTERM stops a run like Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import errno
+import shutil
+import signal
+from pathlib import Path
+
+import checkpoint_runs
+import h5py
+import numpy as np
+import pytest
+from checkpoint_runs import assert_same_run, at_clean_points, small_case, start_run
+
+import dem.run.simulation
+from cases import CASES_DIR, load_case, parse_case
+from cases.budget import check_count
+from cases.errors import InputError, RunError
+from coupling.cli import main
+from dem.io.state import read_state
+from dem.run import Simulation, guards
+from dem.run.interrupt import EXIT_CODES, StopRequest
+
+FLAGSHIP = CASES_DIR / "punch_2d.toml"
+PACKED = CASES_DIR / "punch_2d_packed.h5"
+
+
+def run_cli(argv, capsys) -> tuple[int, str]:
+    code = main([str(a) for a in argv])
+    return code, capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- finding 1: packed states
+@pytest.mark.parametrize(
+    "dataset, entry, value, named",
+    [
+        ("scene/time", (), np.nan, "/scene/time = nan: must be finite"),
+        ("scene/step", (), -5, "/scene/step = -5: must be >= 0"),
+        ("candidates/candidate", 4, 1000000, "/candidates/candidate[4] = 1000000"),
+        ("bodies/temperature", 7, np.inf, "/bodies/temperature[7] = inf"),
+        ("candidates/antagonist", 0, -1, "/candidates/antagonist[0] = -1"),
+    ],
+)
+def test_a_bad_packed_state_is_refused_before_the_run_directory(
+    tmp_path, capsys, dataset, entry, value, named
+):
+    # Before: time NaN ran to exit 0 ("simulated nan s"), step -5 wrote state_-00005.h5,
+    # candidate 1000000 failed mid-run naming neither the file nor the key.
+    bad = tmp_path / "bad.h5"
+    shutil.copy(PACKED, bad)
+    with h5py.File(bad, "r+") as file:
+        file[dataset][entry] = value
+    out = tmp_path / "run"
+    code, err = run_cli(
+        ["run", FLAGSHIP, "--out", out, "--set", f"particles.packed_state={bad}"], capsys
+    )
+    assert code == 3 and f"{bad}:{named}" in err and "Traceback" not in err
+    assert not out.exists()  # refused before the run directory
+
+
+def test_a_checkpoint_with_an_unsorted_table_is_refused(tmp_path):
+    bad = tmp_path / "unsorted.h5"
+    shutil.copy(PACKED, bad)
+    with h5py.File(bad, "r+") as file:
+        for name in ("kind", "candidate", "antagonist"):  # the first two rows swapped
+            column = file[f"candidates/{name}"][()]
+            file[f"candidates/{name}"][:2] = column[[1, 0]]
+    read_state(bad)  # a plain reader takes it (the table's order is a run's concern)
+    with pytest.raises(InputError, match="strictly increasing"):
+        read_state(bad, ordered=True)
+
+
+def test_a_directory_as_the_packed_state_is_named_a_directory(tmp_path, capsys):
+    # Finding 10: it was "no such file".
+    code, err = run_cli(["case", FLAGSHIP, "--set", f"particles.packed_state={tmp_path}"], capsys)
+    assert code == 0  # the case alone does not read the state
+    code, err = run_cli(
+        ["run", FLAGSHIP, "--out", tmp_path / "r", "--set", f"particles.packed_state={tmp_path}"],
+        capsys,
+    )
+    assert code == 3 and "is a directory, not a state file" in err
+
+
+# ---------------------------------------------------------------- findings 2, 8, 10: values
+@pytest.mark.parametrize(
+    "override, named",
+    [
+        ("materials.steel.density=1e300", "materials.steel.density = 1e+300"),  # finding 2
+        ("materials.steel.conductivity=1e200", "materials.steel.conductivity = 1e+200"),  # 8
+        ("mechanics.dt=1e-300", "mechanics.dt = 1e-300"),  # 10: was "detector.skin = inf"
+        ("materials.steel.density=1e-300", "materials.steel.density = 1e-300"),  # 10
+        ("box.size=[0.12, 1e60]", "box.size[1] = 1e+60"),
+    ],
+)
+def test_absurd_magnitudes_are_refused_by_name(capsys, override, named):
+    code, err = run_cli(["case", FLAGSHIP, "--set", override], capsys)
+    assert code == 3 and named in err and "magnitude" in err
+    assert "RuntimeWarning" not in err
+
+
+def test_a_step_that_never_ends_is_refused():
+    with pytest.raises(InputError, match="mechanics.dt = 1e-40: makes 3e.40 steps"):
+        load_case(FLAGSHIP, ["mechanics.dt=1e-40"])
+
+
+# ---------------------------------------------------------------- finding 6: sizes
+@pytest.mark.parametrize(
+    "case, overrides, named",
+    [
+        ("punch_3d.toml", ["particles.count=1000000000", "particles.initial=loose"],
+         "particles.count = 1000000000: 1e+09 particles need about 3.73 TiB"),
+        ("lattice_2d.toml", ["lattice.columns=200000"], "lattice.columns = 200000: 4e+10"),
+    ],
+)  # fmt: skip
+def test_sizes_beyond_the_memory_are_refused_before_allocating(case, overrides, named):
+    with pytest.raises(InputError) as error:
+        load_case(CASES_DIR / case, overrides)
+    assert str(error.value).startswith(named) and "available" in str(error.value)
+
+
+def test_a_grid_of_a_billion_points_is_refused():
+    with pytest.raises(
+        InputError, match=r"grid = 1000000000.0: 1e\+09 grid points need about 93.1 GiB"
+    ):
+        check_count("grid", 1e9, 1e9, 100, "grid points", available=2**30)
+    check_count("grid", 10, 10, 100, "grid points", available=2**30)  # fits: nothing said
+
+
+# ---------------------------------------------------------------- finding 7: types
+@pytest.mark.parametrize(
+    "overrides, named",
+    [
+        (["contact_laws.pair=[1]"], "contact_laws.pair[0] = 1: must be a table"),
+        (['contact_laws.pair=["steel"]'], "contact_laws.pair[0] = 'steel': must be a table"),
+        (["case.smoke=[1, 2]"], "case.smoke[0] = 1: must be an override"),
+        (['case.smoke=["heat.duration"]'], "case.smoke[0] = 'heat.duration': must be an override"),
+    ],
+)
+def test_wrong_types_are_one_line(overrides, named):
+    with pytest.raises(InputError) as error:
+        load_case(FLAGSHIP, overrides)
+    assert str(error.value).startswith(named)
+
+
+def test_a_case_file_with_bad_smoke_is_named_with_smoke(tmp_path, capsys):
+    text = FLAGSHIP.read_text().replace(
+        'smoke = ["heat.duration=20", "heat.output_interval=5"]', "smoke = [1, 2]"
+    )
+    (tmp_path / "punch_2d_packed.h5").symlink_to(PACKED)
+    (tmp_path / "c.toml").write_text(text)
+    code, err = run_cli(["case", tmp_path / "c.toml", "--smoke"], capsys)
+    assert code == 3 and "case.smoke[0] = 1" in err  # was an AttributeError traceback
+
+
+# ---------------------------------------------------------------- finding 4: names
+def test_a_case_name_that_is_a_path_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, err = run_cli(["run", FLAGSHIP, "--set", 'case.name="../../escaped"'], capsys)
+    assert code == 3 and "case.name" in err
+    assert not any(tmp_path.parent.glob("escaped")) and not (tmp_path / "runs").exists()
+
+
+# ---------------------------------------------------------------- finding 2: non-finite numbers
+def test_a_nan_impulse_stops_the_run_at_its_step(monkeypatch, tmp_path):
+    real = dem.run.simulation.nscd_step
+
+    def poisoned(scene, detector, parameters):
+        report = real(scene, detector, parameters)
+        if scene.step == 30 and scene.candidates.count:
+            scene.candidates.impulse[0, 0] = np.nan
+        return report
+
+    monkeypatch.setattr(dem.run.simulation, "nscd_step", poisoned)
+    simulation = start_run(small_case(), tmp_path / "run")
+    with pytest.raises(RunError, match=r"at step 30 .*impulse of candidate .* is not finite"):
+        simulation.run()
+    simulation.run_dir.close()
+    assert read_state(tmp_path / "run" / "state" / "last_good.h5").step == 29
+
+
+def test_the_solver_residual_nan_is_a_blow_up():
+    case = small_case()
+    from dem.build import build_scene
+
+    scene = build_scene(case)
+
+    class Report:
+        residual = float("nan")
+        punch_force = 0.0
+        min_gap = 0.0
+
+    assert guards.blow_up(scene, Report(), guards.Limits.from_case(case)) == (
+        "the solver's residual is NaN"
+    )
+
+
+def test_a_ledger_that_does_not_close_or_is_not_finite_is_named():
+    from dem.thermal import EnergyLedger
+
+    closed = EnergyLedger(reservoirs={"punch": 10.0}, stored=10.0 + 1e-9)  # 1e-10 of it
+    assert guards.ledger_problem(closed) is None
+    leaking = EnergyLedger(reservoirs={"punch": 10.0}, stored=10.001)
+    assert "does not close: residual 0.001 J" in guards.ledger_problem(leaking)
+    assert "stored term is nan" in guards.ledger_problem(EnergyLedger(stored=float("nan")))
+    assert guards.non_finite_temperature(np.array([300.0, np.inf])) == (
+        "the temperature of particle 1 is inf"
+    )
+
+
+def test_a_temperature_gone_nan_stops_the_heating(monkeypatch, tmp_path):
+    simulation = start_run(small_case(), tmp_path / "run")
+    real = simulation.__class__._heat_step
+
+    def poisoned(self, dt, normal_force, snapshot=None):
+        if self.where[1:] == ("heating (frozen)", 2):
+            self.heat.advance = lambda *a, **k: self.scene.bodies.temperature.__setitem__(3, np.nan)
+        return real(self, dt, normal_force, snapshot)
+
+    monkeypatch.setattr(simulation.__class__, "_heat_step", poisoned)
+    with pytest.raises(RunError, match="heat: the temperature of particle 3 is nan"):
+        simulation.run()
+    simulation.run_dir.close()
+    last = read_state(tmp_path / "run" / "state" / "last_good.h5")
+    assert np.isfinite(last.bodies.temperature).all()
+
+
+# ---------------------------------------------------------------- finding 3: no physics
+def test_a_punch_that_never_reaches_the_bed_is_warned(tmp_path):
+    # Before: friction = 0 let the bed slump away, the punch carried 0 N, exit 0, silent.
+    # Here the punch stops 0.5 mm short (1 mm clearance, 50 ms at 10 mm/s).
+    case = small_case("run.duration=0.05", "heat.duration=1")
+    simulation = start_run(case, tmp_path / "run")
+    simulation.run()
+    simulation.run_dir.close()
+    assert any("the punch carries no force" in line for line in simulation.idle)
+    assert "the punch carries no force" in (tmp_path / "run" / "run.log").read_text()
+
+
+# ---------------------------------------------------------------- finding 5: write failures
+def test_a_full_disk_mid_run_is_one_line_and_the_run_resumes(monkeypatch, tmp_path):
+    path = tmp_path / "run"
+    simulation = start_run(small_case(), path)
+    frames = simulation.frames
+    real = frames.write
+
+    def full(scene, *args, **kwargs):
+        if scene.step >= 150:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path / "vtk" / "x.vtu"))
+        return real(scene, *args, **kwargs)
+
+    monkeypatch.setattr(frames, "write", full)
+    simulation.add_observer(at_clean_points(
+        lambda sim: sim.write_checkpoint() if sim.scene.step == 120 else None
+    ))  # fmt: skip
+    with pytest.raises(guards.WriteError) as error:
+        simulation.run()
+    simulation.run_dir.close()
+    assert "No space left on device" in str(error.value) and "x.vtu" in str(error.value)
+    assert isinstance(error.value, RunError) and "\n" not in str(error.value)
+    stale = path / "state" / ".heat_0001.h5.999.abcd.tmp"  # a killed writer's leftover
+    stale.write_bytes(b"partial")
+    monkeypatch.undo()
+    resumed = Simulation.resume(path)
+    assert not stale.exists()  # removed at resume
+    resumed.run()
+    resumed.run_dir.close()
+    assert_same_run(checkpoint_runs.straight(), resumed)
+
+
+def test_a_state_file_the_disk_has_no_room_for_is_refused(monkeypatch, tmp_path):
+    from collections import namedtuple
+
+    import dem.io.state as state
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(state.shutil, "disk_usage", lambda p: usage(1, 1, 1000))
+    with pytest.raises(InputError, match="No space left on device") as error:
+        state.write_state(tmp_path / "s.h5", read_state(PACKED))
+    assert isinstance(error.value.__cause__, OSError)
+    assert guards.write_failure(error.value) is not None
+    assert not list(tmp_path.iterdir())  # nothing started
+
+
+# ---------------------------------------------------------------- finding 11: signals
+def test_sigterm_stops_the_run_like_ctrl_c_and_it_resumes(tmp_path):
+    path = tmp_path / "run"
+    simulation = start_run(small_case(), path)
+    sent = []
+
+    def terminate(sim):
+        if sim.where[1:] == ("punching", 60) and not sent:
+            sent.append(True)
+            signal.raise_signal(signal.SIGTERM)
+
+    simulation.add_observer(at_clean_points(terminate))
+    with pytest.raises(KeyboardInterrupt):
+        simulation.run()
+    simulation.run_dir.close()
+    assert simulation.stopped_by == signal.SIGTERM and EXIT_CODES[signal.SIGTERM] == 143
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # put back
+    assert (path / "state" / "interrupted.h5").is_file()
+    resumed = Simulation.resume(path)
+    resumed.run()
+    resumed.run_dir.close()
+    assert_same_run(checkpoint_runs.straight(), resumed)
+
+
+def test_sigint_left_at_sig_dfl_is_taken_over_and_an_ignored_one_is_said(monkeypatch):
+    # gmsh.initialize() without interruptible=False leaves SIGINT at SIG_DFL; a process
+    # started in the background inherits it ignored (the flaky test_cli Ctrl-C test).
+    previous = signal.signal(signal.SIGINT, signal.SIG_DFL)
+    try:
+        stop = StopRequest()
+        stop.install()
+        assert signal.getsignal(signal.SIGINT) == stop._request
+        stop.uninstall()
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_DFL
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        stop = StopRequest()
+        stop.install()
+        assert stop.left == {signal.SIGINT: "ignored"}
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        stop.uninstall()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_parse_case_keeps_working_for_plain_cases():
+    # The new checks refuse nothing the bundled cases hold.
+    for path in sorted(CASES_DIR.glob("*.toml")):
+        parse_case(path.read_text(), source=path)
+    assert Path(PACKED).is_file()
