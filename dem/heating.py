@@ -125,7 +125,8 @@ def held_temperatures(case: Case, count: int) -> np.ndarray | None:
 def probe_particles(scene: Scene, depths: list[float]) -> dict[str, int]:
     """Probe particles: the nearest to points on the punch's axis, ``depths`` mean diameters
     below its face, and one beside the punch (two mean diameters beyond its edge, one below
-    its face). Names ``axis_<depth>d`` and ``beside``."""
+    its face; none when that is outside the box, beside a lid). Names ``axis_<depth>d``
+    and ``beside``."""
     punch = scene.punch
     bodies = scene.bodies
     if punch is None or bodies.count == 0:
@@ -139,7 +140,8 @@ def probe_particles(scene: Scene, depths: list[float]) -> dict[str, int]:
     beside = punch.centre.copy()
     beside[0] = punch.centre[0] + punch.half[0] + 2.0 * diameter
     beside[-1] = punch.face_height - diameter
-    points["beside"] = beside
+    if beside[0] < scene.box[0]:  # none beside a lid that spans the box
+        points["beside"] = beside
     return {
         name: int(np.argmin(np.sum((bodies.position - point) ** 2, axis=1)))
         for name, point in points.items()
