@@ -468,6 +468,11 @@ class RunSpec:
         3.0, unit="s", check=positive,
         doc="longest deposition; the run stops with an error if not at rest then",
     )  # fmt: skip
+    deposition_friction_factor: float = key(
+        1.0, unit="-", check=between(0.0, 1.0),
+        doc="every pair's friction times this during the deposition, restored after it: < 1"
+        " pours a denser bed (each deposition logs its core packing fraction)",
+    )  # fmt: skip
     duration: float = key(
         2.0, unit="s", check=nonnegative,
         doc="longest punching phase (drive, then hold until the bed is at rest)",

@@ -15,12 +15,22 @@ and triangular in 2D, simple cubic in 3D) between a hot and a cold wall.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
+
 import numpy as np
 
 from cases.lattice import LatticeGeometry, lattice_geometry  # re-exported: the builder's
 from dem.errors import InputError
 
-__all__ = ["LatticeGeometry", "core_packing_fraction", "lattice_geometry", "loose_packing"]
+__all__ = [
+    "LatticeGeometry",
+    "core_packing_fraction",
+    "lattice_geometry",
+    "loose_packing",
+    "scaled_friction",
+]
 
 
 def loose_packing(
@@ -142,3 +152,21 @@ def core_packing_fraction(
     index = index.reshape(samples, k)
     inside = np.any(distance <= radius[index], axis=1)
     return float(inside.mean()), samples
+
+
+@contextmanager
+def scaled_friction(scene, factor: float) -> Iterator[None]:
+    """Within the block, every pair's Coulomb coefficient is ``factor`` times the case's
+    (``run.deposition_friction_factor``); the scene's material table is put back after,
+    whatever happens. A bed poured with less friction settles denser, and stays as it is
+    when the friction comes back (friction only adds to its stability): the standard way
+    to a laboratory bed's 0.58–0.64 from a frictional deposition's 0.52–0.54 (3D)."""
+    if factor == 1.0:
+        yield
+        return
+    materials = scene.materials
+    scene.materials = replace(materials, friction=materials.friction * factor)
+    try:
+        yield
+    finally:
+        scene.materials = materials

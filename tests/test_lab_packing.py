@@ -29,3 +29,42 @@ def test_core_packing_fraction_of_a_square_and_a_cubic_lattice(dim, exact):
     fewer = np.delete(position, np.flatnonzero(core)[0], axis=0)
     lower, _ = core_packing_fraction(fewer, np.full(len(fewer), radius), box)
     assert lower < fraction
+
+
+def deposited(*overrides: str):
+    from cases import CASES_DIR, load_case
+    from dem.build import build_scene
+    from dem.run import Simulation
+
+    case = load_case(
+        CASES_DIR / "punch_2d.toml",
+        [
+            "particles.initial=loose", "particles.count=200", "box.size=[0.04, 0.1]",
+            "punch.enabled=false", "heat.enabled=false", "run.duration=0",
+            # The solver's sweep budget since 7abe363 stops some depositions at the default
+            # 2000 sweeps (helper "solver" owns that): raised here.
+            "mechanics.max_iterations=10000", *overrides,
+        ],
+    )  # fmt: skip
+    simulation = Simulation(case, build_scene(case))
+    simulation.run()
+    return simulation
+
+
+def test_a_deposition_at_reduced_friction_packs_denser_and_every_deposition_reports_it():
+    plain = deposited()
+    dense = deposited("run.deposition_friction_factor=0.0")
+    fractions = []
+    for simulation in (plain, dense):
+        phase = simulation.phases[0]
+        assert phase.name == "deposition" and phase.at_rest
+        note = next(n for n in phase.notes if n.startswith("core packing fraction"))
+        bodies = simulation.scene.bodies
+        fraction, _ = core_packing_fraction(bodies.position, bodies.radius, simulation.scene.box)
+        assert f"{fraction:.4f}" in note
+        fractions.append(fraction)
+    # The same seed, the same loose start: the frictionless pour settles denser.
+    assert fractions[1] > fractions[0]
+    # The friction is the case's again after the deposition.
+    np.testing.assert_array_equal(dense.scene.materials.friction, plain.scene.materials.friction)
+    assert float(dense.scene.materials.friction.max()) == dense.case.contact_laws.friction

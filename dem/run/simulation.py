@@ -39,6 +39,7 @@ from dem.heating import HeatModel
 from dem.io.checkpoint import Checkpoint
 from dem.io.state import write_state
 from dem.nscd import NscdParameters, StepReport, nscd_step
+from dem.packing import core_packing_fraction, scaled_friction
 from dem.progress import Progress
 from dem.run import checkpoint as checkpoints
 from dem.run import guards
@@ -282,7 +283,9 @@ class Simulation:
     def _deposition(self) -> None:
         run = self.case.run
         if self._plan()["deposit"]:
-            summary = self.advance("deposition", drive_punch=False, limit=run.deposition_time)
+            with scaled_friction(self.scene, run.deposition_friction_factor):
+                summary = self.advance("deposition", drive_punch=False, limit=run.deposition_time)
+            self._report_packing(summary)
             if not summary.at_rest:
                 self.frames.write(self.scene, self._contact_data)
                 raise RunError(
@@ -294,6 +297,17 @@ class Simulation:
             if self.run_dir is not None:
                 write_state(self.run_dir.path / "packed.h5", self.scene)
         self._enter("punching")
+
+    def _report_packing(self, summary: PhaseSummary) -> None:
+        """The core packing fraction of the deposited bed, in the log and the phase's notes
+        (:func:`dem.packing.core_packing_fraction`)."""
+        bodies = self.scene.bodies
+        fraction, points = core_packing_fraction(bodies.position, bodies.radius, self.scene.box)
+        note = f"core packing fraction {fraction:.4f} ({points} points, 2 diameters in)"
+        if self.case.run.deposition_friction_factor != 1.0:
+            note += f", deposited at {self.case.run.deposition_friction_factor:g} × friction"
+        summary.notes.append(note)
+        self._info("deposition: %s", note)
 
     def _punching(self) -> None:
         plan, duration = self._plan(), self.case.run.duration
