@@ -1,10 +1,11 @@
 """Tables and figures of the regime study (cases/studies/regime.toml; docs/validation.md,
 "Regime study").
 
-    python benchmarks/plot_regime.py [SWEEP_DIR] [FIGURES_DIR]
+    python benchmarks/plot_regime.py [SWEEP_DIR ...] [--figures FIGURES_DIR]
 
-reads every finished point's JSON in ``SWEEP_DIR/points`` (default ``runs/sweeps/regime``:
-``demfem sweep cases/studies/regime.toml`` writes them; each holds the comparison's whole
+reads every finished point's JSON in each ``SWEEP_DIR/points`` (default
+``runs/sweeps/regime``: ``demfem sweep cases/studies/regime.toml`` writes them; a sweep of
+the same case with a longer heating may be given beside it; each holds the comparison's whole
 ``metrics.json``, its per-output rows included, so nothing is recomputed), prints markdown
 tables and writes ``regime.png``, ``regime_k_boundary.png`` and ``regime_penetration.png``
 into ``FIGURES_DIR`` (default ``docs/figures/validation``).
@@ -24,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -63,8 +65,14 @@ class Point:
     estimate: float = math.nan  # √(K/h_a)/d
 
     @property
+    def duration(self) -> float:
+        """The heating's length [s] (2000 s in regime.toml)."""
+        return float(self.times[-1])
+
+    @property
     def setting(self) -> tuple:
-        return (self.law, self.convection, self.drive, self.conductivity, self.boundary)
+        return (self.law, self.convection, self.drive, self.conductivity, self.boundary,
+                round(self.duration))  # fmt: skip
 
     @property
     def default(self) -> bool:
@@ -177,11 +185,11 @@ def report(points: list[Point]) -> str:
     """The markdown tables: per setting, the values at 120 s and 2000 s and the entry."""
     rows = []
     for setting, group in _groups(points).items():
-        law, convection, drive, conductivity, boundary = setting
+        law, convection, drive, conductivity, boundary, duration = setting
         entries = [entry(p) for p in group]
         reached = [(p, k) for p, k in zip(group, entries, strict=True) if k is not None]
         rows.append([
-            law, convection, drive,
+            law, convection, drive, f"{duration:g}",
             "" if conductivity == "affine" else "virtual K",
             "" if boundary == "contacts" else "uniform h",
             len(group),
@@ -198,13 +206,14 @@ def report(points: list[Point]) -> str:
             _pm([p.times[k] for p, k in reached], 3) if reached else "–",
         ])  # fmt: skip
     header = [
-        "law", "convection", "punch", "K", "boundary", "beds",
-        "ℓ/d 120 s", "L2 120 s", "ΔQ 120 s", "ℓ/d 2000 s", "heated 2000 s", "L2 2000 s",
-        "ΔQ 2000 s", "beds agreeing", "entry ℓ/d", "entry heated", "entry t [s]",
+        "law", "convection", "punch", "heating [s]", "K", "boundary", "beds",
+        "ℓ/d 120 s", "L2 120 s", "ΔQ 120 s", "ℓ/d end", "heated end", "L2 end",
+        "ΔQ end", "beds agreeing", "entry ℓ/d", "entry heated", "entry t [s]",
     ]  # fmt: skip
     text = [_markdown(header, rows)]
     text.append("\n" + _thresholds(points))
     text.append("\n" + _pooled(points))
+    text.append("\n" + _pooled(points, "heated", (0, 25, 50, 75, 100, 125, 150, 200, 400)))
     ratios = [p.ratio for p in points if p.ratio]
     if ratios:
         text.append(
@@ -244,31 +253,31 @@ def _thresholds(points: list[Point]) -> str:
     return "\n".join(lines)
 
 
-def _pooled(points: list[Point], edges=(0, 2, 4, 6, 8, 10, 12, 14, 20)) -> str:
-    """Share of the outputs (t ≥ 120 s, default continuum) that agree, per band of ℓ/d and
-    per law and load."""
+def _pooled(points: list[Point], by: str = "ell", edges=(0, 2, 4, 6, 8, 10, 12, 14, 20)) -> str:
+    """Share of the outputs (t ≥ 120 s, default continuum) that agree, per band of ℓ/d
+    (``by = "ell"``) or of the heated count (``"heated"``), per law and load."""
     default = [p for p in points if p.default]
+    name = "ℓ/d" if by == "ell" else "heated"
+    bands = list(zip(edges[:-1], edges[1:], strict=True))
     rows = []
     for law in sorted({p.law for p in default}):
         for drive in sorted({p.drive for p in default}):
             cells = []
-            for low, high in zip(edges[:-1], edges[1:], strict=True):
+            for low, high in bands:
                 agree, total = 0, 0
                 for p in default:
                     if p.law != law or p.drive != drive:
                         continue
-                    band = (p.times >= WINDOW_START - 1e-9) & (p.ell >= low) & (p.ell < high)
+                    x = getattr(p, by)
+                    band = (p.times >= WINDOW_START - 1e-9) & (x >= low) & (x < high)
                     agree += int(p.agrees()[band].sum())
                     total += int(band.sum())
                 cells.append(f"{agree}/{total}" if total else "–")
             rows.append([law, drive, *cells])
-    header = [
-        "law",
-        "punch",
-        *(f"ℓ/d {lo}–{hi}" for lo, hi in zip(edges[:-1], edges[1:], strict=True)),
-    ]
-    return "outputs that agree, by ℓ/d (t ≥ 120 s, default continuum, every convection):\n\n" + (
-        _markdown(header, rows)
+    header = ["law", "punch", *(f"{name} {lo}–{hi}" for lo, hi in bands)]
+    return (
+        f"outputs that agree, by {name} (t ≥ 120 s, default continuum, every convection):\n\n"
+        + _markdown(header, rows)
     )
 
 
@@ -289,7 +298,10 @@ def _mean_curve(group: list[Point], values: str, x: str):
     length = min(len(p.times) for p in group)
     xs = np.array([getattr(p, x)[:length] for p in group])
     ys = np.array([getattr(p, values)[:length] for p in group])
-    with np.errstate(all="ignore"):
+    # An output where every bed's value is undefined (ℓ beyond the bed, no heated zone yet)
+    # is NaN in the curve, without numpy's warning about it.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         return (
             np.nanmean(xs, axis=0),
             np.nanmean(ys, axis=0),
@@ -299,20 +311,21 @@ def _mean_curve(group: list[Point], values: str, x: str):
         )
 
 
-def _panel(axes, groups, values, x, tolerance, ylabel, xlabel, style):
+def _panel(axes, groups, values, x, tolerance, ylabel, xlabel, style, log=True):
     for setting, group in groups.items():
         colour, line, label = style(setting)
         mx, my, sy, sx, times = _mean_curve(group, values, x)
         keep = times >= WINDOW_START - 1e-9
         axes.plot(mx[keep], my[keep], line, color=colour, label=label, lw=1.4)
-        axes.fill_between(mx[keep], np.maximum(my - sy, 1e-4)[keep], (my + sy)[keep],
-                          color=colour, alpha=0.15, lw=0)  # fmt: skip
+        low = np.maximum(my - sy, 1e-3 if log else 0.0)
+        axes.fill_between(mx[keep], low[keep], (my + sy)[keep], color=colour, alpha=0.15, lw=0)
         # The ends of the window, marked: 120 s (open circle) and 2000 s (filled).
         axes.plot(mx[keep][:1], my[keep][:1], "o", mfc="w", color=colour, ms=4)
-        axes.errorbar(mx[-1:], my[-1:], xerr=sx[-1:], yerr=sy[-1:], fmt="o", color=colour,
-                      ms=4, capsize=2)  # fmt: skip
+        axes.errorbar(mx[-1:], my[-1:], xerr=sx[-1:], yerr=[my[-1:] - low[-1:], sy[-1:]],
+                      fmt="o", color=colour, ms=4, capsize=2)  # fmt: skip
     axes.axhline(tolerance, color="k", lw=0.8, ls=":")
-    axes.set_yscale("log")
+    # The field errors span two decades (log); the punch heat's spread reaches 0 (linear).
+    axes.set_yscale("log" if log else "linear")
     axes.set_xlabel(xlabel)
     axes.set_ylabel(ylabel)
     axes.grid(alpha=0.3, which="both")
@@ -355,6 +368,7 @@ def figures(points: list[Point], out: Path) -> list[Path]:
             label,
             "ℓ/d (DEM, θ = 0.1 on the axis)",
             style,
+            log=values != "punch",
         )
         _panel(
             axes[i, 1],
@@ -365,6 +379,7 @@ def figures(points: list[Point], out: Path) -> list[Path]:
             "",
             "particles with θ_DEM > 0.1",
             style,
+            log=values != "punch",
         )
         axes[i, 1].set_xscale("log")
     axes[0, 0].legend(fontsize=7, loc="upper right", ncol=1)
@@ -387,17 +402,18 @@ def figures(points: list[Point], out: Path) -> list[Path]:
                  ("affine", "uniform"): ":"}  # fmt: skip
 
         def variant(setting):
-            law, _, _, conductivity, boundary = setting
+            law, _, _, conductivity, boundary, duration = setting
             name = {("affine", "contacts"): "affine K, h as the contacts sit",
                     ("virtual", "contacts"): "virtual K, h as the contacts sit",
                     ("affine", "uniform"): "affine K, uniform h"}[conductivity, boundary]  # fmt: skip
-            return colours.get(law, "k"), lines[conductivity, boundary], f"{law}: {name}"
+            label = f"{law}: {name}" + (f", {duration:g} s" if duration > 2000 else "")
+            return colours.get(law, "k"), lines[conductivity, boundary], label
 
         figure, axes = plt.subplots(1, 2, figsize=(11.0, 4.5))
         _panel(axes[0], subset, "l2", "ell", L2_TOLERANCE,
                "heated-zone coarse-grained relative L2", "ℓ/d (DEM)", variant)  # fmt: skip
         _panel(axes[1], subset, "punch", "ell", PUNCH_TOLERANCE,
-               "punch heat relative difference", "ℓ/d (DEM)", variant)  # fmt: skip
+               "punch heat relative difference", "ℓ/d (DEM)", variant, log=False)  # fmt: skip
         axes[0].legend(fontsize=7)
         figure.suptitle("Convection off, velocity punch: the continuum's K and boundary "
                         "coefficients (mean ± sd over 3 beds)", fontsize=10)  # fmt: skip
@@ -425,12 +441,17 @@ def figures(points: list[Point], out: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    folder = Path(argv[0]) if argv else Path("runs/sweeps/regime")
-    out = Path(argv[1]) if len(argv) > 1 else Path("docs/figures/validation")
-    points = load_points(folder)
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("sweeps", nargs="*", type=Path, default=[Path("runs/sweeps/regime")],
+                        help="sweep output folders (default runs/sweeps/regime)")  # fmt: skip
+    parser.add_argument("--figures", type=Path, default=Path("docs/figures/validation"))
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    points = [p for folder in args.sweeps for p in load_points(folder)]
+    out = args.figures
     if not points:
-        print(f"no finished points in {folder / 'points'}", file=sys.stderr)
+        print(f"no finished points in {[str(f / 'points') for f in args.sweeps]}", file=sys.stderr)
         return 1
     print(report(points))
     for path in figures(points, out):
