@@ -43,7 +43,15 @@ from cases.schema import (
     file_key,
 )
 
-__all__ = ["MAGNITUDE", "Case", "apply_override", "load_case", "parse_case", "write_case"]
+__all__ = [
+    "MAGNITUDE",
+    "Case",
+    "apply_override",
+    "load_case",
+    "parse_case",
+    "validate_compare_options",
+    "write_case",
+]
 
 
 def _lattice(tables: dict):
@@ -192,6 +200,24 @@ def apply_override(raw: dict, override: str) -> None:
         if not isinstance(table, dict):
             raise InputError(dotted, override, f"'{part}' is not a table")
     table[parts[-1]] = value
+
+
+def validate_compare_options(mesh_size: object = None, width: object = None) -> None:
+    """Refuse ``demfem compare``'s ``--mesh-size`` and ``--width`` unless each is None (the
+    case's value) or a finite length > 0 [m] — before the DEM runs, which used to go first
+    and leave a half-written run directory (issue 14, finding 8).
+
+    Raises
+    ------
+    InputError
+        naming the option, its value and what was expected.
+    """
+    for option, value in (("--mesh-size", mesh_size), ("--width", width)):
+        if value is None:
+            continue
+        if not _is_number(value) or not math.isfinite(value) or value <= 0:
+            raise InputError(option, value, "must be a finite length > 0 [m]")
+        _check_finite(option, value)
 
 
 def write_case(case: Case, path: str | Path) -> None:

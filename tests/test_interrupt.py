@@ -101,6 +101,14 @@ def test_a_second_ctrl_c_stops_inside_the_step_and_the_last_checkpoint_is_kept(
 @pytest.mark.slow
 def test_ctrl_c_in_the_frozen_heating(monkeypatch, tmp_path):
     # The frozen heating has no NSCD step: the stop request is honoured between heat steps.
+    # Its preconditions, said rather than failed as "DID NOT RAISE": SIGINT is a plain
+    # process's (an earlier test leaving a handler of its own makes the run leave SIGINT to
+    # it), and the run reaches the frozen heating at all.
+    handler = signal.getsignal(signal.SIGINT)
+    assert handler is signal.default_int_handler or handler is signal.SIG_DFL, (
+        f"an earlier test left SIGINT handled by {handler!r}"
+    )
+    assert "heating (frozen)" in [phase.name for phase in checkpoint_runs.straight().phases]
     path = tmp_path / "run"
     simulation = start_run(small_case(), path)
 

@@ -160,6 +160,21 @@ def test_a_case_file_with_bad_smoke_is_named_with_smoke(tmp_path, capsys):
     assert code == 3 and "case.smoke[0] = 1" in err  # was an AttributeError traceback
 
 
+@pytest.mark.parametrize(
+    "mesh_size, width, named",
+    [(-1.0, None, "--mesh-size = -1.0"), (float("nan"), None, "--mesh-size = nan"),
+     (None, -1.0, "--width = -1.0"), (None, 1e300, "--width = 1e+300")],
+)  # fmt: skip
+def test_compare_options_are_refused_before_the_dem_runs(mesh_size, width, named):
+    from cases.loader import validate_compare_options
+
+    with pytest.raises(InputError) as error:
+        validate_compare_options(mesh_size, width)
+    assert str(error.value).startswith(named)
+    validate_compare_options(0.006, None)  # a length: accepted
+    validate_compare_options()
+
+
 # ---------------------------------------------------------------- finding 4: names
 def test_a_case_name_that_is_a_path_writes_nothing(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
