@@ -24,6 +24,11 @@ Punch
     surface where the bed rose above the face (an indentation); where the bed lies below
     the face beside the punch, the step down is free surface.
 
+Lid
+    A punch whose footprint spans the box (a lid resting on the bed, issue 15) leaves no
+    free surface: the region is the box below the face, the face all of its top, one
+    ``punch`` part; its edges meet the walls at right angles and are not refined.
+
 Parts (``mesh.boundaries``): one per wall that bounds the region, named as in the state
 (``left``, ``right``, ``bottom``; ``front``, ``back`` in 3D), ``punch`` and
 ``free_surface``; the region is the subdomain ``bed``. 2D: triangles in the (x, z) plane;
@@ -45,7 +50,15 @@ from cases.errors import InputError
 from fem_reference.bed import PUNCH_CYLINDER, BedState, bed_state
 from fem_reference.meshing import check_mesh_size, gmsh_session, load_mesh, write_mesh
 
-__all__ = ["BED", "FREE_SURFACE", "PUNCH", "PunchMesh", "free_surface", "punch_geometry"]
+__all__ = [
+    "BED",
+    "FREE_SURFACE",
+    "PUNCH",
+    "PunchMesh",
+    "free_surface",
+    "punch_geometry",
+    "spans_box",
+]
 
 PUNCH, FREE_SURFACE, BED = "punch", "free_surface", "bed"
 
@@ -103,8 +116,12 @@ def _check_inputs(case, scene: BedState) -> None:
             f"its punch is not the case's punch.width = {case.punch.width}",
         )
     low, high = punch.bounds()
-    if np.any(low[:-1] <= 0.0) or np.any(high[:-1] >= scene.box[:-1]):
-        raise InputError("punch", low.tolist(), "the footprint must lie strictly inside the box")
+    inside = np.all(low[:-1] > 0.0) and np.all(high[:-1] < scene.box[:-1])
+    if not inside and not spans_box(scene):
+        raise InputError(
+            "punch", low.tolist(),
+            "the footprint must lie strictly inside the box, or span it (a lid)",
+        )  # fmt: skip
     under = punch.footprint(scene.position[:, :-1])
     if not under.any():
         raise InputError("punch", punch.centre.tolist(), "no particle lies under the punch")
@@ -118,6 +135,17 @@ def _check_inputs(case, scene: BedState) -> None:
         )
     if punch.face_height <= 0.0:
         raise InputError("punch", punch.face_height, "the face is at or below the floor")
+
+
+def spans_box(scene) -> bool:
+    """Whether the scene's punch is a lid: a box footprint covering the whole box floor
+    (to 10⁻⁹ of the box)."""
+    punch = scene.punch
+    if punch is None or punch.shape == PUNCH_CYLINDER:
+        return False
+    low, high = punch.bounds()
+    tolerance = 1e-9 * float(np.max(scene.box))
+    return bool(np.all(low[:-1] <= tolerance) and np.all(high[:-1] >= scene.box[:-1] - tolerance))
 
 
 def _station_heights(scene: BedState, stations: np.ndarray, spacing: float) -> np.ndarray:
@@ -159,6 +187,14 @@ def free_surface(case, scene, spacing: float | None = None) -> np.ndarray:
     if not (math.isfinite(spacing) and spacing > 0):
         raise InputError("spacing", spacing, "the surface station spacing must be positive")
     box, punch = scene.box, scene.punch
+    if spans_box(scene):  # a lid: the bed fills the box up to its face
+        if scene.dim == 2:
+            x = np.linspace(0.0, box[0], max(1, math.ceil(box[0] / spacing)) + 1)
+            return np.column_stack([x, np.full(x.shape, punch.face_height)])
+        xs = np.linspace(0.0, box[0], max(1, math.ceil(box[0] / spacing)) + 1)
+        ys = np.linspace(0.0, box[1], max(1, math.ceil(box[1] / spacing)) + 1)
+        grid = np.stack(np.meshgrid(xs, ys), axis=-1)
+        return np.concatenate([grid, np.full((*grid.shape[:2], 1), punch.face_height)], axis=-1)
     if scene.dim == 2:
         low, high = punch.bounds()
         left = np.linspace(0.0, low[0], max(1, math.ceil(low[0] / spacing)) + 1)
@@ -280,6 +316,20 @@ def _build(gmsh, scene, surface: np.ndarray, mesh_size: float, edge_size: float)
     margin = max(margin, 10 * _IN_BOX)
     sky = box[-1] + margin  # above everything the region may hold
     low, high = (bound / unit for bound in punch.bounds())
+    if spans_box(scene):
+        # A lid: the box below its face; no booleans, nothing refined at its edges.
+        if dim == 2:
+            region = [(2, occ.addRectangle(0.0, 0.0, 0.0, box[0], face))]
+        else:
+            region = [(3, occ.addBox(0.0, 0.0, 0.0, box[0], box[1], face))]
+        occ.synchronize()
+        parts = _classify(gmsh, scene, region, box, low, high, face)
+        gmsh.model.addPhysicalGroup(dim, [tag for _, tag in region], name=BED)
+        for name, tags in parts.items():
+            gmsh.model.addPhysicalGroup(dim - 1, tags, name=name)
+        _size_field(gmsh, dim, [], mesh_size / unit, mesh_size / unit)
+        gmsh.model.mesh.generate(dim)
+        return
     if dim == 2:
         points = np.vstack(
             [[-margin, stations[0, 1]], stations, [box[0] + margin, stations[-1, 1]]]

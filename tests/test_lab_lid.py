@@ -113,3 +113,26 @@ def test_a_punch_with_a_heat_capacity_cools_by_its_heat_over_m_cp():
     # The ledger still closes with the punch's heat in it.
     assert abs(heat.stepper.ledger.residual) < 1e-10 * heat.stepper.ledger.scale
     assert punch.mass > 0
+
+
+def test_the_fem_geometry_of_a_lid_is_the_box_below_its_face_with_the_lid_on_top():
+    from fem_reference.geometry import FREE_SURFACE, PUNCH, punch_geometry
+
+    case = lid_case(5.0, "heat.duration=0")
+    simulation = Simulation(case, build_scene(case))
+    simulation.run()
+    face = simulation.scene.punch.face_height
+    mesh = punch_geometry(case, simulation.scene, mesh_size=0.004).mesh
+    assert set(mesh.boundaries) == {"left", "right", "bottom", PUNCH}
+    assert FREE_SURFACE not in mesh.boundaries
+    p, t = mesh.p, mesh.t
+    area = 0.5 * np.abs(
+        (p[0, t[1]] - p[0, t[0]]) * (p[1, t[2]] - p[1, t[0]])
+        - (p[0, t[2]] - p[0, t[0]]) * (p[1, t[1]] - p[1, t[0]])
+    )
+    # The region is the rectangle W × face exactly (straight edges: round-off only).
+    assert area.sum() == pytest.approx(WIDTH * face, rel=1e-9)
+    facets = mesh.facets[:, mesh.boundaries[PUNCH]]
+    length = np.linalg.norm(p[:, facets[1]] - p[:, facets[0]], axis=0).sum()
+    assert length == pytest.approx(WIDTH, rel=1e-9)  # the lid is the whole top
+    assert np.allclose(p[1, facets], face, rtol=0, atol=1e-12)
