@@ -457,6 +457,15 @@ class HeatSpec:
                     lambda v: all(x > -CELSIUS_TO_KELVIN for x in v)),
         doc="temperature of each held particle (one value: all of them)",
     )  # fmt: skip
+    held_region: list = key(
+        [], unit="m", kind="points",
+        doc="[low, high] corners of a box: the particles whose centres are in it when the"
+        " heating starts are held at `held_region_temperature` from then on (empty: none)",
+    )  # fmt: skip
+    held_region_temperature: float = key(
+        20.0, unit="K", celsius=True, check=above_absolute_zero,
+        doc="temperature of the particles of `held_region`",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)

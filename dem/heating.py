@@ -246,8 +246,12 @@ class HeatModel:
             on_warning=self._warn_once,  # Crank–Nicolson beyond its monotone steps: in run.log
             punch_capacity=self.punch_capacity,
         )
-        if self.held is not None:
+        if self.held is not None or heat.held_region:
             self.stepper.ledger.reservoirs["held"] = 0.0
+        if heat.held_region and len(heat.held_region) != 2:
+            raise InputError(
+                "heat.held_region", [list(p) for p in heat.held_region], "must be [low, high]"
+            )
         #: Point probes: name → particle index; region probes: name → particle indices.
         self.probes: dict[str, int] = {}
         self.regions: dict[str, np.ndarray] = {}
@@ -347,6 +351,30 @@ class HeatModel:
         (``heat.probe_depths``) and the case's named probes (``heat.probes``)."""
         points, self.regions = case_probes(self.scene, list(self.case.heat.probes))
         self.probes = probe_particles(self.scene, self.case.heat.probe_depths) | points
+        self._hold_region()
+
+    def _hold_region(self) -> None:
+        """Hold the particles in ``heat.held_region`` now (the start of heating): their
+        temperature set, and the stored heat measured from it (the jump is imposed, not
+        heat any flux brought)."""
+        heat = self.case.heat
+        if not heat.held_region:
+            return
+        low, high = (np.asarray(corner, dtype=np.float64) for corner in heat.held_region)
+        position = self.scene.bodies.position
+        inside = np.flatnonzero(np.all((position >= low) & (position <= high), axis=1))
+        if inside.size == 0:
+            raise InputError(
+                "heat.held_region", [list(p) for p in heat.held_region],
+                "holds no particle centre when the heating starts",
+            )  # fmt: skip
+        if self.held is None:
+            self.held = np.full(self.scene.bodies.count, np.nan)
+        self.held[inside] = heat.held_region_temperature
+        self.scene.bodies.temperature[inside] = heat.held_region_temperature
+        self.stepper.initial[inside] = heat.held_region_temperature
+        self.network = None  # rebuilt with the held set at the next step
+        self.info("heat: %d particles held in heat.held_region", inside.size)
 
     def freeze(self, normal_force: np.ndarray) -> HeatNetwork:
         """Fix the network under the given (averaged) contact forces [N]; the log says how
@@ -396,6 +424,7 @@ class HeatModel:
             "stepper": self.stepper.state(),
             "probes": dict(self.probes),
             "regions": {name: index.copy() for name, index in self.regions.items()},
+            "held": None if self.held is None else self.held.copy(),
             "radiation_age": self._radiation_age,
             "frozen_force": self._frozen_force.copy(),
             "network": None
@@ -412,6 +441,8 @@ class HeatModel:
             name: np.asarray(index, dtype=np.int64).copy()
             for name, index in state.get("regions", {}).items()
         }
+        if state.get("held") is not None:
+            self.held = np.asarray(state["held"], dtype=np.float64).copy()
         self._radiation_age = int(state["radiation_age"])
         self._frozen_force = np.asarray(state["frozen_force"], dtype=np.float64).copy()
         network = state["network"]

@@ -243,3 +243,21 @@ def test_a_long_chain_held_at_one_end_diffuses_with_alpha_h_d2_over_c():
     # The lattice's discreteness: at 5–15 spacings the discrete solution differs from erfc
     # by O((d/x)²) ≈ 1 %, measured 0.27 %; 3 % bounds it.
     assert fit.diffusivity == pytest.approx(expected, rel=0.03)
+
+
+def test_a_held_region_holds_its_particles_from_the_start_of_heating():
+    case = chain(
+        "heat.held_region=[[0.0, 0.0], [0.005, 0.01]]", "heat.held_region_temperature_celsius=300",
+        "heat.convection=none", "heat.wall_conductance=0.0", "heat.duration=3000",
+    )  # fmt: skip
+    simulation = Simulation(case, build_scene(case))
+    simulation.run()
+    t = simulation.scene.bodies.temperature
+    assert t[0] == 300.0 + 273.15 and t[1] > t[2] > 293.15  # sphere 0 (x = 2 mm) is held
+    ledger = simulation.heat.stepper.ledger
+    # The jump to 300 °C is imposed, not heat: the stored heat is what the held sphere gave.
+    assert (
+        ledger.reservoirs["held"] == pytest.approx(ledger.stored, rel=1e-10) and ledger.stored > 0
+    )
+    rows = simulation.heat_outputs
+    assert rows[0]["reservoir_held"] == 0.0 and rows[-1]["reservoir_held"] > 0
