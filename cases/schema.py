@@ -348,7 +348,14 @@ class MechanicsSpec:
     tolerance: float = key(
         1.0e-4, unit="-", doc="convergence tolerance of the Gauss–Seidel solver", check=positive
     )
-    max_iterations: int = key(2000, doc="iteration cap of the Gauss–Seidel solver", check=positive)
+    max_iterations: int = key(
+        6000, check=positive,
+        doc="sweep budget of one step: the Gauss–Seidel sweeps of all its solver calls together"
+        " (active-set rounds, a redetection with a wider skin); a step that spends it is counted"
+        " unconverged. 6000 is three calls at the former per-call cap of 2000, which the"
+        " depositions of punch_2d from other seeds need (at 2000 a step a seed-3 bed stops on"
+        " the overlap guard at step 75)",
+    )  # fmt: skip
     max_speed: float = key(
         20.0, unit="m/s", check=positive, doc="blow-up: the run stops if a particle moves faster"
     )  # fmt: skip
