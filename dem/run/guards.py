@@ -297,8 +297,9 @@ def write_failure(error: BaseException) -> WriteError | None:
     name = cause.filename if cause.filename is not None else getattr(error, "field", "?")
     reason = cause.strerror or str(cause)
     return WriteError(
-        f"cannot write {name} ({reason}); the last checkpoint is kept: resume with "
-        "--resume once there is room (or the directory is writable)"
+        f"cannot write {name} ({reason}); checkpoints are written atomically, so the last "
+        "one, if any, is intact: resume with --resume once there is room (or the directory "
+        "is writable)"
     )
 
 
