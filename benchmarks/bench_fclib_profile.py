@@ -222,7 +222,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--no-siconos", action="store_true")
     parser.add_argument("--no-append", action="store_true")
+    parser.add_argument("--variants", nargs="*", choices=list(VARIANTS), default=None,
+                        help="the workbench variants (default: all at full size)")  # fmt: skip
+    parser.add_argument("--tolerances", nargs="*", type=float, default=None)
     args = parser.parse_args(argv)
+    global TOLERANCES
+    TOLERANCES = tuple(args.tolerances or TOLERANCES)
     cap = CAPS[args.size]
     repeats = args.repeats or (1 if args.size == "tiny" else 3)
     variants = list(VARIANTS) if args.size == "full" else list(QUICK_VARIANTS)
@@ -230,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.size == "tiny":
         paths = [p for p in paths if p.stem in TINY_PROBLEMS]
         variants = ["default", "reversed"]
+    variants = args.variants or variants
     nsgs.warm_up()
     with local_setup(1.0, True):
         nsgs.warm_up()
