@@ -346,10 +346,11 @@ def figures(points: list[Point], out: Path) -> list[Path]:
 
     def style(setting):
         law, convection, drive = setting[:3]
+        long = setting[-1] > 2000  # a longer heating than regime.toml's: black, its length said
         return (
-            _COLOURS.get((law, convection), "k"),
+            "k" if long else _COLOURS.get((law, convection), "k"),
             _LINES.get(drive, "-"),
-            (f"{law}, {convection}, {drive}"),
+            f"{law}, {convection}, {drive}" + (f", {setting[-1]:g} s" if long else ""),
         )
 
     figure, axes = plt.subplots(3, 2, figsize=(11.0, 11.5), sharey="row")
@@ -384,8 +385,8 @@ def figures(points: list[Point], out: Path) -> list[Path]:
         axes[i, 1].set_xscale("log")
     axes[0, 0].legend(fontsize=7, loc="upper right", ncol=1)
     figure.suptitle(
-        "Regime study, punch_2d: mean ± sd over 3 beds along each 2000 s heating "
-        "(open circle 120 s, filled 2000 s); dotted: the verdict's tolerances",
+        "Regime study, punch_2d: mean ± sd over 3 beds along each heating (2000 s; black "
+        "16000 s)\nopen circle 120 s, filled the end; dotted: the agreement target",
         fontsize=10,
     )
     figure.tight_layout()
@@ -426,8 +427,10 @@ def figures(points: list[Point], out: Path) -> list[Path]:
     for setting, group in default.items():
         colour, line, label = style(setting)
         mx, _, _, sx, times = _mean_curve(group, "ell", "ell")
-        axes.plot(times, mx, line, color=colour, label=label)
-        axes.fill_between(times, mx - sx, mx + sx, color=colour, alpha=0.15, lw=0)
+        # From the first output on: a log time axis keeps 2000 s and 16000 s readable.
+        axes.plot(times[1:], mx[1:], line, color=colour, label=label)
+        axes.fill_between(times[1:], (mx - sx)[1:], (mx + sx)[1:], color=colour, alpha=0.15, lw=0)
+    axes.set_xscale("log")
     axes.set_xlabel("heating time [s]")
     axes.set_ylabel("ℓ/d (DEM)")
     axes.grid(alpha=0.3)
