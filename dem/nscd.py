@@ -12,8 +12,11 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    After the solve (6), if the bodies approach each other by more than the table covers
    (2·max|v_{k+1}|·Δt > :attr:`~dem.detection.Detector.coverage`: a pair missing from the
    table could close unseen), the skin is widened to twice that travel and the step
-   redone from here, warm-started from the impulses just solved (at most
-   ``MAX_DETECTION_ROUNDS`` detections; StepReport.widened_skin).
+   redone from here, warm-started like the first detection from the previous step's
+   impulses (at most ``MAX_DETECTION_ROUNDS`` detections; StepReport.widened_skin). The
+   impulses of the solve with the too-narrow skin are not carried over: they were found
+   without the pairs the table missed, and warm-starting from them let fast punches and
+   loose beds overlap past mechanics.max_overlap (tests/stress, tests/test_fem_geometry).
 4. **Free velocity**: v_free = v_k + Δt g (gravity; spins unchanged: no torques).
 5. **Local frames and Delassus blocks** (diagonal for spheres, see dem/_kernels/nscd.py).
 6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses)
@@ -260,9 +263,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     # velocities approach two bodies by more than the table is known to cover (a pair
     # missing from it could close unseen), the skin is widened to cover that travel and the
     # step is redone from the detection (the previous table's impulses still warm-start it).
-    # All the solves of the step share one budget of max_iterations sweeps. A redone
-    # detection starts from the impulses of the solve before it (carried by key into the
-    # widened table), not from the previous step's.
+    # All the solves of the step share one budget of max_iterations sweeps.
     previous_table = scene.candidates
     widened_skin = 0.0
     iterations = 0
@@ -278,9 +279,6 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
         if travel <= detector.coverage or detection_round == MAX_DETECTION_ROUNDS:
             break
         widened_skin = max(detector.skin, SKIN_MARGIN * travel)
-        table.impulse[:] = solution.impulse
-        table.status[:] = solution.status
-        previous_table = table
         detector.widen(widened_skin)  # and rebuild: the displacement since the last one is gone
     scene.candidates = table
     velocity, spin, punch_velocity = solution.velocity, solution.spin, solution.punch_velocity
