@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import logging
 import os
 import sys
 import time
@@ -30,6 +31,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
+from dem.progress import progress_logging_handler
 
 #: Exit code of a comparison that changed against its baseline, or (``--strict``) whose
 #: verdict is "fail".
@@ -57,6 +59,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``demfem``; returns the exit code."""
     parser = _parser()
     args = parser.parse_args(argv)
+    # The runs log under "demfem" (dem.rundir); the command shows them on the console, above
+    # any progress bar (dem.progress), and takes its handler away again when it returns.
+    console = progress_logging_handler(logging.INFO)
+    root = logging.getLogger("demfem")
+    root.setLevel(logging.INFO)
+    root.addHandler(console)
     try:
         return args.handler(args)
     except InputError as error:
@@ -71,6 +79,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the output piped into a reader that stopped (| head)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:
+        root.removeHandler(console)
 
 
 def _parser() -> argparse.ArgumentParser:

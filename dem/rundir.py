@@ -483,15 +483,14 @@ class RunDirectory:
         return self.path / MANIFEST
 
     def _open_log(self, mode: str = "w") -> logging.Logger:
+        # Under the "demfem" hierarchy and propagating: the console is the host program's
+        # to set up with the standard logging settings (the demfem command adds one handler
+        # to the "demfem" logger, coupling.cli.main); the run's own file is its only handler.
         logger = logging.getLogger(f"demfem.run.{id(self)}")
         logger.setLevel(logging.INFO)
-        logger.propagate = False
         handler = logging.FileHandler(self.path / "run.log", mode=mode, encoding="utf-8")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         logger.addHandler(handler)
-        console = logging.StreamHandler(sys.stderr)
-        console.setFormatter(logging.Formatter("%(message)s"))
-        logger.addHandler(console)
         return logger
 
     def close(self) -> None:
