@@ -2,11 +2,11 @@
 item 5; docs/validation.md, "Regime study").
 
 The flagship's bed and punch with the gas-gap law and no convection: heat reaches far
-enough (ℓ/d ≈ 10 at the smoke's 1000 s, 13 at the case's 2000 s) for a continuum to
+enough (ℓ/d ≈ 10 at the smoke's 1200 s, 13 at the case's 2000 s) for a continuum to
 represent it. The regime study (cases/studies/regime.toml) measured this setting on three
 beds; the case's tolerances are that spread's, not one run's (the case file says how).
-The smoke runs by default (the punching of the committed bed dominates its cost: ~25 s of
-CPU); the full case is slow.
+The smoke runs by default (39 s wall, 14 s CPU on the loaded machine: the punching of the
+committed bed is most of it); the full case is slow (25-40 s wall, 15 s CPU).
 """
 
 from __future__ import annotations
