@@ -171,7 +171,13 @@ def test_ctrl_c_exits_130_with_a_consistent_directory_and_the_run_resumes(tmp_pa
     out = tmp_path / "run"
     command = [demfem_script(), "run", FLAGSHIP, "--smoke", "--out", str(out),
                "--set", "output.vtu=false", "--set", "run.progress_interval=0.5"]  # fmt: skip
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # A shell's background job (and nohup, and some CI runners) starts with SIGINT ignored,
+    # which a child inherits and Python then leaves ignored: give the child the default, as
+    # a terminal's foreground job has it.
+    child = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     log = out / "run.log"
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and child.poll() is None:
