@@ -553,13 +553,14 @@ class CompareSpec:
         0.2, unit="-", check=positive,
         doc="tolerance on the final relative L2 error of θ: a punch case's over the heated zone "
         "(θ > 0.01 in either model) on the mesh, the DEM coarse-grained; a lattice case's at "
-        "the particle centres. Default: issue 12's agreement target, provisional until the "
-        "regime study (docs/validation.md)",
+        "the particle centres. Default: issue 12's agreement target (0.2), which the regime "
+        "study met at every output with ℓ/d ≥ 8 (docs/validation.md, Regime study)",
     )  # fmt: skip
     punch_heat: float = key(
         0.1, unit="-", check=positive,
         doc="tolerance on |Q_FEM − Q_DEM| / Q_DEM, the heat delivered by the punch over the "
-        "window. Default: issue 12's agreement target, provisional until the regime study",
+        "window. Default: issue 12's agreement target (10 %), which the regime study met at "
+        "every output with ℓ/d ≥ 8 (docs/validation.md, Regime study)",
     )  # fmt: skip
     relative_linf: float = key(
         1.0, unit="-", check=positive,
@@ -583,13 +584,16 @@ class CompareSpec:
     min_penetration_diameters: float = key(
         8.0, unit="-", check=nonnegative,
         doc="punch cases: below this penetration length ℓ/d of the DEM (θ = 0.1 on the axis, "
-        "mean diameters) the outcome is 'outside' the continuum's range. Provisional (issue "
-        "18 measured agreement from ℓ/d ≈ 9) until the regime study sets it",
+        "mean diameters) the outcome is 'outside' the continuum's range. 8 from the regime "
+        "study (docs/validation.md): agreement starts at ℓ/d 6.7 ± 0.7 (at most 7.7 over 48 "
+        "points, 3 beds) and all 386 outputs at ℓ/d ≥ 8 agree",
     )  # fmt: skip
     min_heated_particles: int = key(
-        50, check=nonnegative,
+        100, check=nonnegative,
         doc="punch cases: with fewer particles above θ = 0.1 at the end the outcome is "
-        "'outside' the continuum's range. Provisional until the regime study sets it",
+        "'outside' the continuum's range. 100 from the regime study (docs/validation.md): "
+        "agreement starts at 92 ± 12 heated particles, and when ℓ/d first reaches 8 the count "
+        "is 122 ± 16 (at least 101), so it never excludes what the ℓ/d threshold admits",
     )  # fmt: skip
 
 

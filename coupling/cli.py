@@ -409,6 +409,8 @@ def summary_table(metrics: dict, baseline=None, strict: bool = False) -> str:
         lines.append("  " + regime_line(verdict.get("regime")))
         if verdict.get("regime"):
             lines.append("  " + verdict["regime"]["reason"])
+            if verdict["regime"].get("meaning"):
+                lines.append("  " + verdict["regime"]["meaning"])
         lines.append("")
     final = metrics["final"]
     lines.append(

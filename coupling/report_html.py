@@ -109,7 +109,9 @@ def _regime_text(regime: dict | None, run: RunData, summary: str = "") -> str:
     reason = str(regime.get("reason", ""))
     if reason.partition(": ")[2] in summary:  # the verdict's summary gave it already
         reason = ""
-    return f"<b>Regime</b>: {_e(line)}." + (f" {_e(reason)}." if reason else "")
+    meaning = str(regime.get("meaning", ""))
+    return (f"<b>Regime</b>: {_e(line)}." + (f" {_e(reason)}." if reason else "")
+            + (f" {_e(meaning[0].upper() + meaning[1:])}." if meaning else ""))  # fmt: skip
 
 
 def _summary(run: RunData, result: dict) -> str:

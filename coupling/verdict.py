@@ -31,6 +31,7 @@ The result, ``metrics["verdict"]``::
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 
 from cases.loader import Case
 from cases.schema import CompareSpec
@@ -68,19 +69,20 @@ LATTICE_CHECKS = (
 
 #: Where each default tolerance comes from (the case file may set its own).
 DEFAULT_ORIGINS = {
-    "relative_l2": "issue 12's agreement target (heated-zone coarse-grained L2 under 0.2), "
-    "provisional until the regime study (docs/validation.md) sets it",
-    "punch_heat": "issue 12's agreement target (punch heat within 10 %), provisional until the "
-    "regime study (docs/validation.md) sets it",
+    "relative_l2": "issue 12's agreement target (heated-zone coarse-grained L2 under 0.2), met "
+    "by every output at ℓ/d ≥ 8 of the regime study (docs/validation.md, Regime study)",
+    "punch_heat": "issue 12's agreement target (punch heat within 10 %), met by every output "
+    "at ℓ/d ≥ 8 of the regime study (docs/validation.md, Regime study)",
     "relative_linf": "the schema's default",
     "mean_absolute": "the schema's default",
     "min_order": "the O(d²) of a lattice as a finite-difference scheme of the continuum "
     "(DESIGN.md, verification ladder), less 0.3 for the pre-asymptotic coarse levels "
     "(tests/test_lattice_convergence.py's bound)",
     "max_absolute": "the schema's default",
-    "min_penetration_diameters": "provisional: issue 18 measured agreement from ℓ/d ≈ 9 "
-    "(hertz+gas_gap, convection off); the regime study sets it",
-    "min_heated_particles": "provisional, until the regime study sets it",
+    "min_penetration_diameters": "the regime study (docs/validation.md): agreement starts at "
+    "ℓ/d 6.7 ± 0.7 over 3 beds, and all 386 outputs at ℓ/d ≥ 8 agree",
+    "min_heated_particles": "the regime study (docs/validation.md): agreement starts at 92 ± 12 "
+    "heated particles; at ℓ/d = 8 the count is at least 101",
 }
 
 
@@ -90,9 +92,22 @@ def _default(key: str):
 
 def _origin(case: Case, key: str) -> str:
     value = getattr(case.compare, key)
+    if key in _file_compare_keys(case):  # the case file says so, whatever the value
+        return f"compare.{key} = {value:g}, the case's [compare] section ({case.case.name})"
     if value == _default(key):
         return f"compare.{key} default: {DEFAULT_ORIGINS[key]}"
-    return f"compare.{key} = {value:g}, the case's [compare] section ({case.case.name})"
+    return f"compare.{key} = {value:g}, set for this run ({case.case.name}, an override)"
+
+
+def _file_compare_keys(case: Case) -> set[str]:
+    """The keys the case file's own [compare] section sets (empty for a case from text)."""
+    if case.source is None or not case.source.is_file():
+        return set()
+    try:
+        with open(case.source, "rb") as file:
+            return set(tomllib.load(file).get("compare", {}))
+    except (OSError, tomllib.TOMLDecodeError):
+        return set()
 
 
 def _check(metrics, case, name, path, key, meaning, bound="upper") -> dict:
@@ -141,6 +156,7 @@ def _regime(metrics: dict, case: Case) -> dict:
     else:
         reason = "outside the continuum's range: " + "; ".join(problems)
     return {
+        "meaning": _meaning(inside, case),
         "penetration_dem_diameters": penetration,
         "penetration_fem_diameters": final["penetration_fem_diameters"],
         "penetration_estimate_diameters": numbers["penetration_estimate_diameters"],
@@ -152,6 +168,23 @@ def _regime(metrics: dict, case: Case) -> dict:
         "inside": inside,
         "reason": reason,
     }
+
+
+def _meaning(inside: bool, case: Case) -> str:
+    """What the regime study (docs/validation.md, Regime study) says the regime means for
+    this case, in one sentence."""
+    study = ("the regime study (docs/validation.md) finds DEM and continuum agreeing on "
+             "punch beds from ℓ/d ≈ 7 (about 100 heated particles; every output at ℓ/d ≥ 8 "
+             "of its 48 points agreed)")  # fmt: skip
+    if inside:
+        return f"{study}: here the errors are a test of the DEM against its continuum"
+    heat = case.heat
+    still_air = heat.convection in ("ozisik", "wakao_kaguei") and case.air.velocity == 0.0
+    cap = ("; convection to still air (Nu = 2) holds ℓ/d near 1 (Hertz) to 4 (gas gap) "
+           "however long the heating, so this case cannot get there") if still_air else ""  # fmt: skip
+    return (f"{study}{cap}: no continuum can follow this field grain by grain, and its errors "
+            "say nothing about the DEM (punch_2d_conductive is the flagship's bed inside the "
+            "range)")  # fmt: skip
 
 
 def verdict(metrics: dict, case: Case) -> dict:

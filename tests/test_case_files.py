@@ -19,7 +19,9 @@ G = 9.81
 #: Cases whose smoke run takes more than a few seconds (the punch pressed into the
 #: committed bed of 1000 particles, or a 3D deposition): run with -m slow. punch_2d's
 #: smoke comparison runs by default in tests/test_compare.py.
-LONG = {"punch_2d", "punch_3d"}
+# punch_2d_conductive's and packed_bed_3d's smoke runs are tests/test_conductive_case.py's
+# and tests/test_lab_bed.py's (their ledgers checked there): slow here, not run twice.
+LONG = {"punch_2d", "punch_3d", "punch_2d_conductive", "packed_bed_3d"}
 
 
 def smoke_case(name: str, *overrides: str):
@@ -80,6 +82,7 @@ def test_the_gallery_holds_the_cases_of_the_issue():
     expected = {
         "punch_2d", "punch_3d", "punch_2d_radiation", "lattice_2d", "lattice_3d",
         "two_spheres", "chain", "lumped_cooling", "inclined_plane", "column",
+        "punch_2d_conductive", "packed_bed_3d",
     }  # fmt: skip
     assert expected <= set(NAMES)
 

@@ -71,7 +71,7 @@ def test_three_outcomes_and_the_lines_that_name_number_and_threshold(case):
     )
     thin = verdict(punch_metrics(penetration=1.4), case)
     assert thin["outcome"] == "outside" and not thin["regime"]["inside"]
-    # The line names the number and the threshold (the default 8 diameters, provisional).
+    # The line names the number and the threshold (the default 8 diameters, the regime study's).
     assert (
         "ℓ/d = 1.4" in thin["summary"]
         and "compare.min_penetration_diameters = 8" in thin["summary"]
@@ -80,7 +80,7 @@ def test_three_outcomes_and_the_lines_that_name_number_and_threshold(case):
     assert few["outcome"] == "outside"
     assert (
         "3 particles" in few["regime"]["reason"]
-        and "compare.min_heated_particles = 50" in few["regime"]["reason"]
+        and "compare.min_heated_particles = 100" in few["regime"]["reason"]
     )
     # Outside wins over a check that fails: the checks decide nothing there, and say so.
     both = verdict(punch_metrics(penetration=1.4, heated_l2=3.0), case)
@@ -103,11 +103,22 @@ def test_the_verdict_layout_the_report_reads(case):
         "penetration_dem_diameters", "penetration_fem_diameters", "penetration_estimate_diameters",
         "width_diameters", "width_over_penetration", "heated_particles", "contact_biot",
         "thresholds", "inside", "reason"}  # fmt: skip
-    assert regime["thresholds"] == {"min_penetration_diameters": 8.0, "min_heated_particles": 50}
-    # Where each tolerance comes from: the case's own, or the default's stated origin.
+    assert regime["thresholds"] == {"min_penetration_diameters": 8.0, "min_heated_particles": 100}
+    assert "regime study" in regime["meaning"]
+    # Where each tolerance comes from: an override, or the default's stated origin.
     origins = {c["metric"]: c["origin"] for c in result["checks"]}
-    assert "the case's [compare] section" in origins["coarse_grained.heated.final.relative_l2"]
-    assert "provisional" in origins["punch_heat.relative_difference"]
+    assert "an override" in origins["coarse_grained.heated.final.relative_l2"]
+    assert "regime study" in origins["punch_heat.relative_difference"]
+
+
+def test_a_tolerance_the_case_file_sets_is_the_case_files_even_at_the_default_value():
+    # punch_2d_conductive's [compare] sets punch_heat = 0.1, the default's value, from the
+    # regime study's spread over beds: its origin is the case's section, not the default's.
+    conductive = load_case(CASES_DIR / "punch_2d_conductive.toml")
+    result = verdict(punch_metrics(), conductive)
+    origins = {c["metric"]: c["origin"] for c in result["checks"]}
+    assert conductive.compare.punch_heat == 0.1
+    assert "the case's [compare] section" in origins["punch_heat.relative_difference"]
 
 
 def test_one_set_of_metrics_gives_one_verdict_to_every_consumer(case, tmp_path):
