@@ -332,18 +332,18 @@ def report(
 
 
 def format_report(rows: Sequence[dict]) -> str:
-    """A fixed-width text table of :func:`report` rows (one line each, plus a header)."""
+    """A fixed-width text table of :func:`report` rows (one line each, plus a header); the
+    set-up time is left out (the solve's ``time`` is the sweeps on the prepared problem)."""
     width = max([len("file")] + [len(str(row["name"])) for row in rows])
     header = (
         f"{'file':<{width}}  {'d':>1}  {'contacts':>8}  {'iterations':>10}  "
-        f"{'setup [s]':>9}  {'time [s]':>9}  {'error':>8}  converged"
+        f"{'time [s]':>9}  {'error':>8}  converged"
     )
     lines = [header, "-" * len(header)]
     for row in rows:
         lines.append(
             f"{row['name']:<{width}}  {row['dim']:>1d}  {row['contacts']:>8d}  "
-            f"{row['iterations']:>10d}  {row.get('setup', 0.0):>9.4f}  {row['time']:>9.4f}  "
-            f"{row['error']:>8.1e}  "
+            f"{row['iterations']:>10d}  {row['time']:>9.4f}  {row['error']:>8.1e}  "
             f"{'yes' if row['converged'] else 'NO':>9}"
         )
     return "\n".join(lines)

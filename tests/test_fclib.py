@@ -466,8 +466,6 @@ def test_report_and_its_table():
         "d",
         "contacts",
         "iterations",
-        "setup",
-        "[s]",
         "time",
         "[s]",
         "error",
