@@ -84,7 +84,7 @@ from coupling.metrics import (
     units_table,
     write_metrics,
 )
-from coupling.pipeline import DemRun, march, run_dem
+from coupling.pipeline import CoolingPunch, DemRun, march, run_dem
 from coupling.verdict import verdict
 from dem.errors import InputError, RunError
 from dem.rundir import RunDirectory
@@ -193,7 +193,7 @@ def compare(
         initial=frozen.temperature[cKDTree(positions).query(nodes)[1]],
         centres=positions, cold=cold, hot=hot,
         coarse=lambda values: coarse_grain(positions, values, capacity, nodes, width),
-        probe_points=probe_points if probe_names else None,
+        probe_points=probe_points if probe_names else None, bodies=model["bodies"],
     )  # fmt: skip
     timings["fem_march"] = time.perf_counter() - started
 
@@ -203,6 +203,14 @@ def compare(
     metrics["probes"]["positions"] = probe_points.tolist()
     metrics["boundaries"] = model["boundaries"]
     metrics["conductivity"] = model["conductivity"]
+    for body in model["bodies"]:  # a punch with a heat capacity: both models' temperatures
+        metrics["punch_body"] = {
+            "capacity": body.capacity,
+            "fem_initial_temperature": body.initial,
+            "fem_final_temperature": body.temperature,
+            "fem_heat_given": float(marched.solver.ledger.terms.get("punch", 0.0)),
+            "dem_final_temperature": simulation.heat.stepper.punch_temperature,
+        }
     metrics["parameters"] = {
         "mesh_size": mesh_size,
         "width": width,
@@ -262,15 +270,20 @@ def _continuum_model(case, simulation, frozen, mesh_size, width, order) -> dict:
         scaled = virtual_conductivity_field(state, conductance, conductivity)
         conductivity = scaled.conductivity
         described |= scaled.summary()
+    # A punch with a heat capacity cools by the heat it gives, in the FEM as in the DEM.
+    body = None
+    if simulation.heat.punch_capacity is not None and frozen.punch_temperature is not None:
+        body = CoolingPunch(frozen.punch_temperature, simulation.heat.punch_capacity)
     conditions, boundaries = _boundaries(
-        case, simulation, state, conductance, mesh, conductivity, width
+        case, simulation, state, conductance, mesh, conductivity, width, body
     )
     problem = HeatProblem(
         mesh, conductivity, capacity=capacity, convection=air,
         air_temperature=case.air.temperature, boundary_conditions=conditions, order=order,
         lumped_capacity=order == 1,
     )  # fmt: skip
-    return {"problem": problem, "grid": grid, "boundaries": boundaries, "conductivity": described}
+    return {"problem": problem, "grid": grid, "boundaries": boundaries, "conductivity": described,
+            "bodies": () if body is None else (body,)}  # fmt: skip
 
 
 def _reservoir(simulation, name: str):
@@ -297,7 +310,7 @@ class _OnTheClock:
         return self.schedule(t)
 
 
-def _boundaries(case, simulation, state, conductance, mesh, conductivity, width):
+def _boundaries(case, simulation, state, conductance, mesh, conductivity, width, punch=None):
     """The punch's and walls' conditions: (conditions, metrics per part). ``conductivity``
     (n_elements, d, d) is the continuum's K, whose normal component the half-cell correction
     takes: the mean vertical K_zz for the uniform coefficients (as they always had), n·K̄·n
@@ -311,7 +324,7 @@ def _boundaries(case, simulation, state, conductance, mesh, conductivity, width)
     for name in ("punch", *state.walls.names):
         if name not in mesh.boundaries:
             continue
-        reservoir = _reservoir(simulation, name)
+        reservoir = punch if name == "punch" and punch is not None else _reservoir(simulation, name)
         if contacts:
             coefficient = boundary_field(state, conductance, name, mesh, conductivity, width)
             contact_sum, perfect = coefficient.contact_sum, coefficient.perfect

@@ -32,7 +32,7 @@ from dem.progress import Progress
 from dem.run import Simulation
 from dem.rundir import RunDirectory
 
-__all__ = ["DemRun", "FrozenNetwork", "Marched", "march", "run_dem"]
+__all__ = ["CoolingPunch", "DemRun", "FrozenNetwork", "Marched", "march", "run_dem"]
 
 
 class FrozenNetwork:
@@ -48,9 +48,12 @@ class FrozenNetwork:
     conductance : contact + radiation [W/K]: radiation, when on, is part of the network the
         continuum is derived from
     normal_force : (n_rows,) the averaged normal force the network was built under [N]
+    punch_temperature : the temperature of a punch with a heat capacity then [K] (None for
+        a reservoir punch, or no punch)
     """
 
     def __init__(self) -> None:
+        self.punch_temperature = None
         self.scene = None
         self.temperature = None
         self.contact = None
@@ -74,6 +77,35 @@ class FrozenNetwork:
         self.radiation = np.array(network.radiation, dtype=float, copy=True)
         self.conductance = self.contact + self.radiation
         self.normal_force = np.array(sim.heat.frozen_force, dtype=float, copy=True)
+        if sim.heat.punch_capacity is not None:
+            self.punch_temperature = float(sim.heat.stepper.punch_temperature)
+
+
+class CoolingPunch:
+    """A punch with a heat capacity (``punch.capacity``) as the FEM's reservoir temperature.
+
+    As in the DEM (:class:`dem.thermal.ThermalStepper`), the punch is one body of m·c_p
+    whose temperature falls, after each step, by the heat it gave the bed in that step
+    over m·c_p; a step's load uses the temperature the step before left (lagged one step).
+    So T_p = T_p0 − Q_punch/(m·c_p) after every step, Q_punch the FEM ledger's punch term.
+
+    Parameters
+    ----------
+    temperature : the punch's temperature at the freeze [K]
+    capacity : its m·c_p [J/K]
+    """
+
+    def __init__(self, temperature: float, capacity: float) -> None:
+        self.initial = float(temperature)
+        self.temperature = float(temperature)
+        self.capacity = float(capacity)
+
+    def __call__(self, x, t):  # the FEM boundary's f(x, t): the same at every point
+        return self.temperature
+
+    def after_step(self, rates: dict, dt: float) -> None:
+        """The step's heat given by the punch: its rate [W] (positive into the bed) × dt."""
+        self.temperature -= dt * float(rates.get("punch", 0.0)) / self.capacity
 
 
 @dataclass
@@ -152,6 +184,7 @@ def march(
     hot: float,
     coarse: Callable[[np.ndarray], np.ndarray] | None = None,
     probe_points: np.ndarray | None = None,
+    bodies: tuple = (),
 ) -> Marched:
     """Advance the FEM ``problem`` over the DEM run's heating window, recording both fields.
 
@@ -165,6 +198,8 @@ def march(
     cold, hot : T_0 and T_hot of θ [K]
     coarse : the DEM θ (N,) → the coarse-grained DEM θ at the FEM nodes, or None
     probe_points : (n, d_mesh) where to record the FEM θ besides the centres, or None
+    bodies : reservoirs whose temperature follows the heat they give (:class:`CoolingPunch`):
+        told each step's rates and Δt after the step
 
     The FEM takes the DEM's heat step and scheme (backward Euler, or Crank–Nicolson after the
     DEM's start-up steps of backward Euler) from the time of the first heat output (the
@@ -187,7 +222,10 @@ def march(
         for row in outputs:
             target = row["time"]
             while solver.time < target - 1e-9:
+                before = solver.time
                 solver.step()
+                for body in bodies:
+                    body.after_step(solver.rates, solver.time - before)
                 progress.update(solver.time - start)
             dem_row = theta(row["temperature"], cold, hot)
             times.append(target - start)

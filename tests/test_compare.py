@@ -11,7 +11,8 @@ import meshio
 import numpy as np
 import pytest
 
-from cases import CASES_DIR
+from cases import CASES_DIR, load_case
+from coupling.compare import compare
 from coupling.verdict import verdict
 
 FLAGSHIP = CASES_DIR / "punch_2d.toml"
@@ -231,3 +232,24 @@ def test_the_continuum_options_on_one_dem_run():
     contacts = results["compare.conductivity=affine"]["boundaries"]
     for name, part in uniform.items():
         assert part["contact_sum"] == pytest.approx(contacts[name]["contact_sum"], rel=1e-12)
+
+
+def test_a_punch_with_a_heat_capacity_cools_by_its_heat_in_the_fem_as_in_the_dem():
+    # punch.capacity: the punch is one body of m·c_p in both models (dem.thermal,
+    # coupling.pipeline.CoolingPunch), its temperature falling by the heat it gave over
+    # m·c_p. The FEM's identity is exact to round-off (each step's heat is the ledger's punch
+    # term); both models start from the DEM's punch temperature at the freeze.
+    case = load_case(
+        FLAGSHIP, ["heat.duration=20", "heat.output_interval=5", "punch.capacity=true"]
+    )
+    metrics = compare(case).metrics
+    body = metrics["punch_body"]
+    given = body["fem_heat_given"]
+    assert given > 0.0  # the punch heated the bed: the check measures something
+    expected = body["fem_initial_temperature"] - given / body["capacity"]
+    assert abs(body["fem_final_temperature"] - expected) <= 1e-9 * body["fem_initial_temperature"]
+    assert body["fem_final_temperature"] < body["fem_initial_temperature"]
+    # The FEM ledger's punch term is the punch heat the comparison reports.
+    assert abs(given - metrics["punch_heat"]["fem"]) <= 1e-9 * abs(given)
+    # The DEM's punch cooled too, by its own delivered heat (tests/test_lab_lid.py: exact).
+    assert body["dem_final_temperature"] < body["fem_initial_temperature"]
