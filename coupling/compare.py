@@ -232,7 +232,7 @@ def compare(
         nodes.copy(), marched.fem_nodal, marched.dem_nodal,
     )  # fmt: skip
     if run_dir is not None:
-        _write(run_dir, problem, marched, metrics)
+        _write(run_dir, problem, marched, metrics, frozen.scene.time, cold, hot)
     return result
 
 
@@ -472,13 +472,24 @@ def _describe(boundary: dict) -> str:
     return f"h{mean} = {boundary['coefficient']:.3g}"
 
 
-def _write(run_dir: RunDirectory, problem, marched, metrics: dict) -> None:
+def _write(
+    run_dir: RunDirectory, problem, marched, metrics: dict, start: float, cold: float, hot: float
+) -> None:
+    """``metrics.json``, ``fem/final.vtu`` and the FEM's time series ``fem/fem.pvd`` (one VTU
+    an output: T [K], θ, the coarse-grained DEM θ and their difference), its times on the
+    scene's clock as ``vtk/particles.pvd``'s (``start``: the scene's time at the freeze),
+    so that ParaView plays both models side by side."""
     from fem_reference import write_vtu
+    from fem_reference.output import write_time_series
 
     path = Path(run_dir.path)
     fem, dem = marched.fem_nodal[-1], marched.dem_nodal[-1]
     write_vtu(path / "fem" / "final.vtu", problem, {
         "temperature": marched.solver.temperature, "theta": fem, "dem_theta": dem,
         "error": fem - dem,
+    })  # fmt: skip
+    write_time_series(path / "fem" / "fem.pvd", problem, start + marched.times, {
+        "temperature": cold + marched.fem_nodal * (hot - cold), "theta": marched.fem_nodal,
+        "dem_theta": marched.dem_nodal, "error": marched.fem_nodal - marched.dem_nodal,
     })  # fmt: skip
     write_metrics(path / "metrics.json", metrics)

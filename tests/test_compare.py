@@ -253,3 +253,27 @@ def test_a_punch_with_a_heat_capacity_cools_by_its_heat_in_the_fem_as_in_the_dem
     assert abs(given - metrics["punch_heat"]["fem"]) <= 1e-9 * abs(given)
     # The DEM's punch cooled too, by its own delivered heat (tests/test_lab_lid.py: exact).
     assert body["dem_final_temperature"] < body["fem_initial_temperature"]
+
+
+def test_the_fem_time_series_is_on_the_particles_clock(tmp_path):
+    # fem/fem.pvd: one VTU a DEM heat output, its times those of vtk/particles.pvd's frames
+    # at the heat outputs (the scene's clock), T = T_0 + θ (T_hot − T_0) in every file.
+    from coupling.compare import compare
+    from dem.rundir import RunDirectory
+    from fem_reference.output import read_pvd
+
+    case = load_case(FLAGSHIP, ["heat.duration=10", "heat.output_interval=5"])
+    run_dir = RunDirectory(tmp_path / "run", case)
+    result = compare(case, run_dir)
+    run_dir.close()
+    fem = read_pvd(tmp_path / "run" / "fem" / "fem.pvd")
+    particles = read_pvd(tmp_path / "run" / "vtk" / "particles.pvd")
+    assert len(fem) == len(result.times) == 3
+    frame_times = np.array([t for t, _ in particles])
+    for (time, file), theta in zip(fem, result.fem_nodal_theta, strict=True):
+        # the particles' frame at this output: the same time to the frames' rounding
+        assert np.min(np.abs(frame_times - time)) <= 1e-9 * max(1.0, time)
+        grid = meshio.read(file)
+        assert np.allclose(grid.point_data["theta"], theta, atol=1e-12)
+        t0, hot = case.particles.temperature, case.punch.temperature
+        assert np.allclose(grid.point_data["temperature"], t0 + theta * (hot - t0), atol=1e-9)
