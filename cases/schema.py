@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields
 
 __all__ = [
+    "celsius",
+    "kelvin",
     "SECTIONS",
     "AirSpec",
     "BoxSpec",
@@ -40,6 +42,17 @@ __all__ = [
 #: Marks a key without default: the case file must give it.
 REQUIRED = MISSING
 CELSIUS_TO_KELVIN = 273.15
+
+
+def kelvin(celsius: float) -> float:
+    """°C → K. The workbench's one conversion (DESIGN.md): the loader's, and what reads a
+    resolved case file's tables (in the file's °C) directly, as the report does."""
+    return float(celsius) + CELSIUS_TO_KELVIN
+
+
+def celsius(kelvin: float) -> float:
+    """K → °C, to show a temperature the way the case files give it."""
+    return float(kelvin) - CELSIUS_TO_KELVIN
 
 
 @dataclass(frozen=True)
@@ -507,9 +520,11 @@ class RunSpec:
     )
     deterministic: bool = key(False, doc="one thread, sorted contacts: bitwise-reproducible runs")
     checkpoint_every: float = key(
-        600.0, unit="s", check=nonnegative,
+        60.0, unit="s", check=nonnegative,
         doc="wall time between two checkpoints (state/checkpoint.h5, which demfem run --resume "
-        "continues from); 0: only at the start, on Ctrl-C and at the end",
+        "continues from); 0: only at the start, on a signal and at the end. 60 s loses at most "
+        "a minute of work; a checkpoint costs 47 ms CPU on the flagship, 60 ms on punch_3d "
+        "(0.1 % of CPU; 0.6 % and 1.4 % of wall time on a loaded machine, docs/stress.md)",
     )  # fmt: skip
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cases.schema import celsius
 from dem.errors import RunError
 
 __all__ = [
@@ -63,7 +64,6 @@ ERROR_MAP = "PuOr_r"
 THETA_FLOOR = 1e-4
 #: Widest contact (the largest normal force), as a fraction of the smallest radius.
 CONTACT_WIDTH = 0.9
-_CELSIUS = 273.15
 _SIDES = 32  # polygon sides of a particle's disc: round at the figure's resolution
 
 
@@ -290,7 +290,7 @@ def force_chain_figure(scene, dt: float, cold: float, hot: float, path: Path) ->
     mappable = plt.cm.ScalarMappable(LogNorm(THETA_FLOOR, 1.0), TEMPERATURE_MAP)
     bar = fig.colorbar(mappable, ax=ax, shrink=0.8, pad=0.02)
     bar.set_label(
-        f"θ = (T − T₀)/(T_hot − T₀) [1], log scale;  T = {cold - _CELSIUS:.4g} °C + "
+        f"θ = (T − T₀)/(T_hot − T₀) [1], log scale;  T = {celsius(cold):.4g} °C + "
         f"{hot - cold:.4g} K · θ"
     )
     fig.savefig(path)
@@ -357,7 +357,7 @@ def _fem_panels(
     theta = np.clip((data["temperature"] - cold) / (hot - cold), THETA_FLOOR, 1.0)
     shown = axes[0].tripcolor(grid, theta, shading="gouraud", cmap=TEMPERATURE_MAP,
                               norm=LogNorm(THETA_FLOOR, 1.0))  # fmt: skip
-    label = f"FEM θ [1], log scale;  T = {cold - _CELSIUS:.4g} °C + {hot - cold:.4g} K · θ"
+    label = f"FEM θ [1], log scale;  T = {celsius(cold):.4g} °C + {hot - cold:.4g} K · θ"
     fig.colorbar(shown, ax=axes[0], orientation=bar,
                  label=label.split(";")[0] if bar == "vertical" else label)  # fmt: skip
     error = data["error"]

@@ -36,6 +36,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cases.schema import celsius, kelvin
 from dem.errors import InputError
 from dem.rundir import check_one_run, read_manifest, record_files
 
@@ -49,7 +50,6 @@ __all__ = [
     "write_report",
 ]
 
-_CELSIUS = 273.15
 #: A Robin coefficient this many times the contacts' own ΣH_w/A_w (A_w bounded by the box)
 #: is the half-cell correction 1/h = A_w/ΣH_w − δ/K_nn cancelling to round-off (a lattice
 #: wall: 5.6e14 W/(K·m) against 0.4): the wall conducts perfectly, and is shown so.
@@ -81,7 +81,7 @@ class RunData:
     @property
     def cold(self) -> float:
         """T_0, the particles' initial temperature [K]."""
-        return float(self.case["particles"]["temperature_celsius"]) + _CELSIUS
+        return kelvin(self.case["particles"]["temperature_celsius"])
 
     @property
     def has_punch(self) -> bool:
@@ -91,8 +91,8 @@ class RunData:
     def hot(self) -> float:
         """The hot temperature of θ [K]: the punch's, or a lattice's hot wall's."""
         if self.has_punch:
-            return float(self.case["punch"]["temperature_celsius"]) + _CELSIUS
-        return float(self.case["box"]["hot_temperature_celsius"]) + _CELSIUS
+            return kelvin(self.case["punch"]["temperature_celsius"])
+        return kelvin(self.case["box"]["hot_temperature_celsius"])
 
     @property
     def hot_name(self) -> str:
@@ -344,7 +344,7 @@ def _figures(run: RunData, out: Path, timings: dict) -> list[Figure]:
     state = read_state(run.states[-1])
     times = heating_times(run)
     window = times[-1]
-    span = f"{run.cold - _CELSIUS:.4g} °C to {run.hot - _CELSIUS:.4g} °C"
+    span = f"{celsius(run.cold):.4g} °C to {celsius(run.hot):.4g} °C"
     punch = run.has_punch and state.punch is not None
     hatched = " Hatched: the punch." if punch else ""
 

@@ -10,6 +10,7 @@ import html
 import json
 import time
 
+from cases.schema import celsius
 from coupling.report import (
     RunData,
     boundary_is_perfect,
@@ -21,7 +22,6 @@ from coupling.report import (
 
 __all__ = ["document"]
 
-_CELSIUS = 273.15
 #: The three outcomes as the page names them.
 _OUTCOMES = {"pass": "pass", "fail": "fail", "outside": "outside the continuum's range"}
 
@@ -140,7 +140,7 @@ def _summary(run: RunData, result: dict) -> str:
         f"and its continuum FEM reference were compared over {times[-1]:.4g} s of heating "
         f"from the freeze of the mechanics, at {len(times)} outputs.",
         f"At the end, θ = (T − T₀)/(T_hot − T₀) [1], T_hot {run.hot_name}'s "
-        f"{run.hot - _CELSIUS:.4g} °C, at the {metrics.get('particles_compared', '?')} particle "
+        f"{celsius(run.hot):.4g} °C, at the {metrics.get('particles_compared', '?')} particle "
         f"centres differs by relative L2 {_number(final.get('relative_l2'), 3)}, relative L∞ "
         f"{_number(final.get('relative_linf'), 3)} and mean |Δθ| "
         f"{_number(final.get('mean_absolute'), 3)}"

@@ -53,6 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cases.schema import celsius
 from dem.errors import InputError
 
 __all__ = [
@@ -161,7 +162,7 @@ def air_properties(temperature: float) -> AirProperties:
         raise InputError(
             "air.temperature", temperature,
             f"is outside the air property table, {low:g}–{high:g} K "
-            f"({low - 273.15:g}–{high - 273.15:g} °C; Incropera et al., Table A.4)",
+            f"({celsius(low):g}–{celsius(high):g} °C; Incropera et al., Table A.4)",
         )  # fmt: skip
     return AirProperties(
         conductivity=float(np.interp(value, _TEMPERATURE, _CONDUCTIVITY)),

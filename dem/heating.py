@@ -20,6 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from cases.loader import Case
+from cases.schema import celsius
 from dem.air import air_properties, convection_coefficient
 from dem.conductance import ConductanceLaw, contact_conductance
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
@@ -114,7 +115,7 @@ def held_temperatures(case: Case, count: int) -> np.ndarray | None:
     values = list(heat.held_temperatures)
     if len(values) not in (1, len(indices)):
         raise InputError(
-            "heat.held_temperatures_celsius", [v - 273.15 for v in values],
+            "heat.held_temperatures_celsius", [celsius(v) for v in values],
             f"must hold 1 or {len(indices)} values (one per held particle)",
         )  # fmt: skip
     held = np.full(count, np.nan)
