@@ -32,6 +32,7 @@ from pathlib import Path
 
 from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
 from dem.progress import progress_logging_handler
+from dem.run.guards import EXIT_WRITE_FAILED, WriteError
 
 #: Exit code of a comparison that changed against its baseline, or (``--strict``) whose
 #: verdict is "fail".
@@ -70,6 +71,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as error:
         print(f"demfem: error: {error}", file=sys.stderr)
         return EXIT_INPUT_ERROR
+    except WriteError as error:  # an output could not be written: the last checkpoint stays
+        print(f"demfem: {error}", file=sys.stderr)
+        return EXIT_WRITE_FAILED
     except RunError as error:
         print(f"demfem: run failed: {error}", file=sys.stderr)
         return EXIT_RUN_FAILED
@@ -92,7 +96,8 @@ def _parser() -> argparse.ArgumentParser:
         f"{EXIT_INPUT_ERROR} invalid input (case, value or file), {EXIT_RUN_FAILED} run stopped "
         f"on a numerical failure, {EXIT_REGRESSION} comparison changed against its baseline "
         f"(or, with --strict, verdict 'fail'), {EXIT_OUTSIDE} with --strict: outside the "
-        f"continuum's range, {EXIT_INTERRUPTED} interrupted (Ctrl-C).",
+        f"continuum's range, {EXIT_WRITE_FAILED} an output could not be written (disk full, "
+        f"read-only), {EXIT_INTERRUPTED} interrupted (Ctrl-C), 143 stopped by SIGTERM.",
     )
     parser.add_argument("--version", action="version", version=f"demfem {version()}")
     commands = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
@@ -285,6 +290,11 @@ def _run(args: argparse.Namespace) -> int:
         run_dir.logger.info(
             "run directory %s written in %.2f s", run_dir.path, time.perf_counter() - started
         )
+    except KeyboardInterrupt:  # a signal stopped it at a clean point: 130 (SIGINT), 143 (SIGTERM)
+        from dem.run.interrupt import EXIT_CODES
+
+        print("demfem: interrupted", file=sys.stderr)
+        return EXIT_CODES.get(simulation.stopped_by, EXIT_INTERRUPTED)
     finally:
         run_dir.close()
     print(phase_table(phases, simulation))
@@ -309,6 +319,8 @@ def phase_table(phases, simulation) -> str:
             f"{ledger.reservoirs.get('punch', 0.0):.4g} J, air {ledger.air:.4g} J, radiated "
             f"{ledger.radiated:.4g} J, residual {ledger.residual:.2g} J"
         )
+    for problem in simulation.idle:  # a scene with no physics says so (dem.run.guards)
+        lines.append(f"\n  warning: {problem}")
     lines.append(f"\n  run directory: {simulation.run_dir.path if simulation.run_dir else '-'}")
     return "\n".join(lines)
 
@@ -327,6 +339,9 @@ def _compare(args: argparse.Namespace) -> int:
             "has neither a punch nor a lattice: there is no continuum to compare it with "
             "(run it with demfem run)",
         )  # fmt: skip
+    from cases.loader import validate_compare_options
+
+    validate_compare_options(args.mesh_size, args.width)  # before the DEM runs
     if args.baseline is not None:
         from coupling.regression import check_baseline
 
@@ -348,6 +363,9 @@ def _compare(args: argparse.Namespace) -> int:
         result.metrics["timings"]["report"] = time.perf_counter() - started
         write_metrics(run_dir.path / "metrics.json", result.metrics)
     checks = None
+    from cases.loader import validate_compare_options
+
+    validate_compare_options(args.mesh_size, args.width)  # before the DEM runs
     if args.baseline is not None:
         from coupling.regression import check_baseline
 

@@ -129,6 +129,17 @@ def read_baseline(path: Path) -> dict:
     for name, entry in entries.items():
         if not (isinstance(entry, dict) and {"value", "tolerance"} <= entry.keys()):
             raise InputError(f"--baseline metrics.{name}", entry, "needs 'value' and 'tolerance'")
+        for key in ("value", "tolerance"):  # numbers, before the comparison runs (issue 14)
+            number = entry[key]
+            if (
+                isinstance(number, bool)
+                or not isinstance(number, (int, float))
+                or not (math.isfinite(number) and (key == "value" or number >= 0))
+            ):
+                raise InputError(
+                    f"{path}:metrics.{name}.{key}", number,
+                    "must be a finite number" + (" ≥ 0" if key == "tolerance" else ""),
+                )  # fmt: skip
     for key in ("case", "smoke", "overrides"):
         if key not in baseline:
             raise InputError(

@@ -164,3 +164,21 @@ def test_a_bad_baseline_file_is_refused_before_the_run(tmp_path, capsys):
 def test_ensemble_values_in_the_file_are_finite():
     for entry in json.loads(BASELINE.read_text())["metrics"].values():
         assert np.all(np.isfinite(entry["ensemble"])) and np.isfinite(entry["tolerance"])
+
+
+def test_a_baseline_whose_tolerance_is_not_a_number_is_refused_before_any_run(tmp_path):
+    # Issue 14, finding 8: a tolerance "big" used to fail with a ValueError after the whole
+    # comparison; now the file is refused on reading, naming the file and the entry.
+    import json
+
+    from coupling.regression import read_baseline
+    from dem.errors import InputError
+
+    source = Path(__file__).parent / "data" / "baselines" / "punch_2d_smoke.json"
+    baseline = json.loads(source.read_text())
+    name = next(iter(baseline["metrics"]))
+    baseline["metrics"][name]["tolerance"] = "big"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(baseline))
+    with pytest.raises(InputError, match=rf"metrics\.{name}\.tolerance"):
+        read_baseline(bad)
