@@ -27,6 +27,19 @@ from dem.io.state import read_state
 from dem.run import Simulation
 
 
+@pytest.fixture(autouse=True)
+def ctrl_c_as_a_terminal_has_it():
+    # A suite started in the background of a non-interactive shell (nohup, `&`, some CI
+    # runners) inherits SIGINT ignored, and the run then rightly leaves it alone
+    # (dem.run.interrupt): these tests are about a process whose Ctrl-C works, so they give
+    # it Python's default handler, and put back what was there.
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def signal_at(monkeypatch, step: int, count: int):
     """Make ``count`` SIGINTs arrive just before the NSCD step that ends at ``step``."""
     real = dem.run.simulation.nscd_step

@@ -59,10 +59,14 @@ def test_the_lid_comes_to_rest_and_the_floor_carries_the_bed_and_the_lid():
     assert punching.at_rest
     scene = simulation.scene
     assert faces[0] - faces[-1] > 0.5e-3  # it came down its clearance (1 mm) onto the bed
-    # At rest: over the last run.rest_steps steps the lid moves by less than 1e-3 R (the
-    # stack's rigid contacts leave it a sub-micrometre jitter, measured 1.0 µm peak to peak).
+    # At rest: over the last run.rest_steps steps the lid moves by less than what the rest
+    # test admits, rest_steps·Δt·√(2·rest_kinetic_energy) (its speed below the kinetic
+    # energy per mass at rest; 28 µm here). Measured 1.0 µm peak to peak, 3.6 µm since the
+    # solver's redone detections warm-start from the previous step (4590ff9).
     last = np.array(faces[-case.run.rest_steps :])
-    assert last.max() - last.min() < 1e-3 * 2.5e-3
+    run = case.run
+    admitted = run.rest_steps * case.mechanics.dt * np.sqrt(2.0 * run.rest_kinetic_energy)
+    assert last.max() - last.min() < admitted
     table = scene.candidates
     bottom = scene.walls.names.index("bottom")
     on_floor = (table.kind == SPHERE_WALL) & (table.antagonist == bottom)

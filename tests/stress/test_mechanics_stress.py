@@ -203,7 +203,12 @@ def test_high_friction_with_a_capped_solver_reports_every_unconverged_step(tmp_p
     assert figures["unconverged"] > 0
     with open(run_dir.steps_csv, newline="") as file:
         rows = list(csv.DictReader(file))
-    assert [row["converged"] for row in rows].count("0") == figures["unconverged"]
+    # A run the blow-up check stopped writes no row for the step that blew up (its state is
+    # no state of the run: state/last_good.h5 is the step before; the error names it);
+    # every step it completed, converged or not, is in steps.csv.
+    reports = recorder.phase_reports()
+    written = reports[:-1] if error is not None else reports
+    assert [row["converged"] for row in rows].count("0") == sum(not r.converged for r in written)
     assert "stopped at its cap of 20 sweeps" in (run_dir.path / "run.log").read_text()
 
 
