@@ -437,7 +437,14 @@ def _solve(
 
     # How far the solved velocities break the law u_n + s ≥ 0 (the sweeps stop on the change
     # of the impulses, not on this): each step deepens a middle gap by at most Δt times it.
-    broken = np.maximum(-(end_u_n + shift), 0.0)[solved]
+    # Over the solved contacts and any candidate the final velocities close that a spent
+    # sweep budget left out of the solve (pending): it closes with no force, and the bound
+    # on what the step deepens must see it too.
+    if rounds:
+        closing = solved | (table.gap + dt * end_u_n <= 0.0)
+        broken = np.maximum(-(end_u_n + shift), 0.0)[closing]
+    else:
+        broken = np.zeros(0)
     violation = float(broken.max()) if broken.size else 0.0
     return _Solution(
         velocity, spin, punch_velocity, impulse, status, solved, end_u_n, frame,
