@@ -254,7 +254,8 @@ def _list(args: argparse.Namespace) -> int:
     width = max(len(case.case.name) for _, case in cases) + 2
     for path, case in cases:
         print(
-            f"{case.case.name:<{width}} {case.dim}D  {case.particles.count:>6} particles  "
+            f"{case.case.name:<{width}} {case.dim}D  {case.particles.count:>6} "
+            f"{'particle ' if case.particles.count == 1 else 'particles'}  "
             f"{case.case.description}"
         )
         print(f"{'':<{width}} {path}")

@@ -89,7 +89,7 @@ class RunMessages:
         punch_text = (
             ""
             if punch is None
-            else f", punch face {punch.face_height:.5f} m, force {report.punch_force:.3g} N"
+            else f", punch face {punch.face_height:.5f} m, force {report.punch_force + 0.0:.3g} N"
         )
         self.info(
             "%s: t = %.3f s, step %d, %.0f steps/s, %.0f sweeps/step, %d contacts, KE/m = %.2e J/kg%s; %s",
