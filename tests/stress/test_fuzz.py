@@ -164,8 +164,10 @@ def damage(path, dataset: str, how: str, fraction: float) -> None:
             new = np.array(data, dtype=np.float64 if how == "nan" else data.dtype)
             flat = new.reshape(-1)
             if flat.size:
+                # "huge": 1e15, or the largest value an integer dataset's type holds
+                huge = 10**15 if new.dtype.kind == "f" else np.iinfo(new.dtype).max
                 flat[int(fraction * (flat.size - 1))] = {"nan": np.nan, "negative": -3,
-                                                         "huge": 10**15}[how]  # fmt: skip
+                                                         "huge": huge}[how]  # fmt: skip
             data = new
         elif how == "reshape":
             data = np.asarray(data).reshape(-1)[:-1] if np.size(data) > 1 else np.zeros(3)
