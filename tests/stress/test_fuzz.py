@@ -128,7 +128,10 @@ def check_cases(data, tmp_path_factory, run_fraction: float) -> None:
         COUNTS[f"run exit {code}"] += 1
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+# The default run's budgets draw the same examples every time (derandomize: a CI run is
+# reproducible); the slow budget explores anew on each run.
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=list(HealthCheck))  # fmt: skip
 @given(data=st.data())
 def test_fuzzed_cases_end_cleanly(data, tmp_path_factory):
     check_cases(data, tmp_path_factory, run_fraction=0.0)
@@ -183,7 +186,8 @@ def damage(path, dataset: str, how: str, fraction: float) -> None:
         made.attrs.update(attrs)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=40, deadline=None, derandomize=True,
+          suppress_health_check=list(HealthCheck))  # fmt: skip
 @given(
     dataset=st.sampled_from(DATASETS),
     how=st.sampled_from(DAMAGES),
