@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from coupling.studies import markdown_table, spread
+
 __all__ = ["Point", "entry", "load_points", "main", "report"]
 
 #: The agreement criteria: the verdict's default tolerances (cases/schema.py CompareSpec,
@@ -149,24 +151,11 @@ def entry(point: Point) -> int | None:
     return int(k)
 
 
-def _spread(values) -> tuple[float, float, int]:
-    values = np.array([v for v in values if v is not None and np.isfinite(v)], dtype=float)
-    if values.size == 0:
-        return math.nan, math.nan, 0
-    return float(values.mean()), float(values.std(ddof=1)) if values.size > 1 else 0.0, values.size
-
-
 def _pm(values, digits: int = 2) -> str:
-    mean, std, count = _spread(values)
+    mean, std, count = spread(values)
     if count == 0:
         return "–"
     return f"{mean:.{digits}g} ± {std:.{max(1, digits - 1)}g}"
-
-
-def _markdown(header: list[str], rows: list[list]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def _groups(points: list[Point]) -> dict[tuple, list[Point]]:
@@ -210,7 +199,7 @@ def report(points: list[Point]) -> str:
         "ℓ/d 120 s", "L2 120 s", "ΔQ 120 s", "ℓ/d end", "heated end", "L2 end",
         "ΔQ end", "beds agreeing", "entry ℓ/d", "entry heated", "entry t [s]",
     ]  # fmt: skip
-    text = [_markdown(header, rows)]
+    text = [markdown_table(header, rows)]
     text.append("\n" + _thresholds(points))
     text.append("\n" + _pooled(points))
     text.append("\n" + _pooled(points, "heated", (0, 25, 50, 75, 100, 125, 150, 200, 400)))
@@ -277,7 +266,7 @@ def _pooled(points: list[Point], by: str = "ell", edges=(0, 2, 4, 6, 8, 10, 12, 
     header = ["law", "punch", *(f"{name} {lo}–{hi}" for lo, hi in bands)]
     return (
         f"outputs that agree, by {name} (t ≥ 120 s, default continuum, every convection):\n\n"
-        + _markdown(header, rows)
+        + markdown_table(header, rows)
     )
 
 

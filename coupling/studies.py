@@ -28,11 +28,13 @@ from dem.errors import InputError
 __all__ = [
     "biot_point",
     "biot_report",
+    "markdown_table",
     "conductance_report",
     "lumped_chain",
     "packed_bed_point",
     "packed_bed_report",
     "resolution_report",
+    "spread",
     "zbs_conductivity",
 ]
 
@@ -299,7 +301,7 @@ def _records(folder: Path) -> list[dict]:
     return sorted(records, key=lambda r: r.get("index", 0))
 
 
-def _spread(values) -> tuple[float, float, int]:
+def spread(values) -> tuple[float, float, int]:
     """Mean, sample standard deviation (0 for one value) and count of the finite values."""
     values = np.array([v for v in values if v is not None and np.isfinite(v)], dtype=float)
     if values.size == 0:
@@ -308,13 +310,13 @@ def _spread(values) -> tuple[float, float, int]:
 
 
 def _pm(values, scale: float = 1.0, digits: int = 3) -> str:
-    mean, std, count = _spread(values)
+    mean, std, count = spread(values)
     if count == 0:
         return "–"
     return f"{mean * scale:.{digits}g} ± {std * scale:.{2 if digits > 2 else 1}g}"
 
 
-def _markdown(header: list[str], rows: list[list]) -> str:
+def markdown_table(header: list[str], rows: list[list]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return "\n".join(lines)
@@ -344,7 +346,7 @@ def biot_report(folder: Path, chain: Path | None, figures: Path) -> str:
     rows = [
         [f"{b:g}", *(band(error[i, j]) for j in range(len(ratios)))] for i, b in enumerate(biots)
     ]
-    text = _markdown(["Bi \\ a/R", *(f"{a:g}" for a in ratios)], rows)
+    text = markdown_table(["Bi \\ a/R", *(f"{a:g}" for a in ratios)], rows)
     figure, axes = plt.subplots(figsize=(6.0, 4.5))
     x, y = np.log10(ratios), np.log10(biots)
     mesh = axes.pcolormesh(x, y, 100 * error, shading="nearest", cmap="viridis",
@@ -373,7 +375,7 @@ def biot_report(folder: Path, chain: Path | None, figures: Path) -> str:
             rows.append([f"{res['contact_ratio']:g}", f"{res['biot']:g}", f"{100 * res['error']:.2g} %",
                          f"{100 * res['signed_error']:+.2g} %", f"{res['error_time']:.3g}",
                          res["error_sphere"], f"{res['timings']['total']:.0f}"])  # fmt: skip
-        text += "\n\nChain of three spheres between a hot and a cold patch:\n\n" + _markdown(
+        text += "\n\nChain of three spheres between a hot and a cold patch:\n\n" + markdown_table(
             ["a/R", "Bi", "error", "signed", "at t [s]", "sphere", "wall time [s]"], rows
         )
     return text
@@ -396,11 +398,11 @@ def conductance_report(folder: Path, figures: Path) -> str:
             group = [r for r in records if r["varied"]["heat.conductance"] == law
                      and r["varied"]["heat.convection"] == correlation]  # fmt: skip
             m = [r["metrics"] for r in group]
-            flows[law, correlation] = _spread([x["heat.punch_heat_flow"] for x in m])
+            flows[law, correlation] = spread([x["heat.punch_heat_flow"] for x in m])
             rows.append([law, correlation, len(group), _pm([x["heat.punch_heat_flow"] for x in m]),
                          _pm([x["heat.reservoir_punch"] for x in m]),
                          *(_pm([x[f"theta.{p}"] for x in m], digits=2) for p in probes)])  # fmt: skip
-    text = _markdown(["law", "convection", "seeds", "punch heat flow [W]", "punch heat [J]",
+    text = markdown_table(["law", "convection", "seeds", "punch heat flow [W]", "punch heat [J]",
                       *(f"θ {p}" for p in probes)], rows)  # fmt: skip
     figure, axes = plt.subplots(figsize=(7.0, 4.0))
     width = 0.8 / max(1, len(correlations))
@@ -438,10 +440,10 @@ def resolution_report(folder: Path, figures: Path) -> str:
             group = [r for r in records if r["varied"]["particles.count"] == count
                      and r["varied"]["compare.mesh_size"] == size]  # fmt: skip
             m = [r["metrics"] for r in group]
-            mean_l2 = _spread([x["final.relative_l2"] for x in m])
+            mean_l2 = spread([x["final.relative_l2"] for x in m])
             fem = [x["timings.fem_setup"] + x["timings.fem_march"] for x in m]
             l2.append(mean_l2)
-            times.append(_spread(fem))
+            times.append(spread(fem))
             rows.append([count, f"{1e3 * size:g}", len(group), _pm([x["final.relative_l2"] for x in m]),
                          _pm([x["coarse_grained.final.relative_l2"] for x in m]),
                          _pm([x["final.mean_absolute"] for x in m], digits=2),
@@ -464,7 +466,7 @@ def resolution_report(folder: Path, figures: Path) -> str:
     figure.tight_layout()
     figure.savefig(figures / "resolution.png", dpi=110)
     plt.close(figure)
-    return _markdown(["particles", "h [mm]", "seeds", "rel. L2 (centres)", "rel. L2 (mesh)",
+    return markdown_table(["particles", "h [mm]", "seeds", "rel. L2 (centres)", "rel. L2 (mesh)",
                       "mean abs Δθ", "punch heat rel. diff.", "elements", "DEM [s]", "FEM [s]"],
                      rows)  # fmt: skip
 
@@ -490,7 +492,7 @@ def packed_bed_report(folder: Path, figures: Path) -> str:
     figure, axes = plt.subplots(figsize=(6.0, 3.8))
     labels = ["DEM hertz", "DEM hertz+gas_gap", "DEM gas_gap", "ZBS (φ=0)", "ZBS contacts only"]
     chosen = [keys[0], keys[1], keys[2], keys[3], keys[5]]
-    spreads = [_spread([x[k] for x in m]) for k in chosen]
+    spreads = [spread([x[k] for x in m]) for k in chosen]
     axes.bar(labels, [s[0] for s in spreads], yerr=[s[1] for s in spreads], capsize=4,
              color=["C0", "C0", "C0", "C1", "C1"])  # fmt: skip
     axes.set_yscale("log")
@@ -500,7 +502,7 @@ def packed_bed_report(folder: Path, figures: Path) -> str:
     figure.tight_layout()
     figure.savefig(figures / "packed_bed.png", dpi=110)
     plt.close(figure)
-    return _markdown(["seed", "porosity (core)", "coordination", "K hertz", "K hertz+gas_gap",
+    return markdown_table(["seed", "porosity (core)", "coordination", "K hertz", "K hertz+gas_gap",
                       "K gas_gap", "ZBS φ=0", "ZBS φ", "ZBS contacts only"], rows)  # fmt: skip
 
 
