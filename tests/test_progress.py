@@ -48,6 +48,15 @@ def screen(raw: str) -> list[str]:
     return [line for line in lines if line]
 
 
+@pytest.fixture(autouse=True)
+def interactive_environment(monkeypatch):
+    """The environment of a person at a terminal, whatever runs the tests: a CI runner sets
+    ``CI`` (the bars then draw nothing, by design) and may set ``TERM=dumb``; either made
+    the terminal tests here see an empty screen in the project's own CI run."""
+    monkeypatch.delenv("CI", raising=False)
+    monkeypatch.setenv("TERM", "xterm-256color")
+
+
 @pytest.fixture
 def terminal(monkeypatch):
     """The shared console drawing on a fake terminal of 120 columns."""
@@ -55,7 +64,6 @@ def terminal(monkeypatch):
     shared = Console(file=stream, force_terminal=True, width=120, markup=False,
                      highlight=False, emoji=False)  # fmt: skip
     monkeypatch.setattr(dem.progress, "_CONSOLE", shared)
-    monkeypatch.delenv("CI", raising=False)
     return stream
 
 
@@ -168,3 +176,14 @@ def test_the_text_shows_no_estimate_before_the_stepping_rate_is_measured():
     assert progress.eta_text().startswith("ETA ≤") and progress.eta() < 2.0
     progress.update(2.0)
     assert progress.eta_text() == "ETA ≤0 s"
+
+
+@pytest.mark.parametrize("variable, value", [("CI", "true"), ("TERM", "dumb")])
+def test_a_ci_runner_or_a_dumb_terminal_gets_no_bar(monkeypatch, variable, value):
+    # A CI log is read afterwards, not watched: redrawn bars would fill it with escape codes.
+    monkeypatch.setenv(variable, value)
+    stream = Terminal()
+    with Progress("heating", 4, "s", stream=stream) as bar:
+        bar.update(2)
+        bar.update(4)
+    assert stream.getvalue() == ""
