@@ -49,6 +49,7 @@ __all__ = [
     "apply_override",
     "load_case",
     "parse_case",
+    "punch_face_area",
     "validate_compare_options",
     "write_case",
 ]
@@ -515,6 +516,7 @@ def _cross_checks(resolved: dict, dim: int) -> None:
             raise InputError(
                 "punch.shape", punch["shape"], f"must be one of {allowed} when case.dim = {dim}"
             )
+        _punch_force_from_pressure(punch, dim)
         if punch["drive"] == "force" and punch["force"] <= 0:
             raise InputError(
                 "punch.force", punch["force"], "must be > 0 when punch.drive = 'force'"
@@ -540,6 +542,49 @@ def _cross_checks(resolved: dict, dim: int) -> None:
         for n in pair_names:
             if n not in materials:
                 raise InputError(f"contact_laws.pair[{k}].materials", n, "no such material")
+
+
+def punch_face_area(punch: dict) -> float:
+    """The area [m²] of a 3D punch's face, from its resolved table (file units): a box's
+    width × depth (depth 0: the width), a cylinder's π·width²/4."""
+    width = punch["width"]
+    if punch["shape"] == "cylinder":
+        return math.pi * width * width / 4.0
+    return width * (punch["depth"] or width)
+
+
+def _punch_force_from_pressure(punch: dict, dim: int) -> None:
+    """``punch.pressure`` → ``punch.force`` = pressure × face area [N], in place, so that
+    the rest of the workbench reads the force only. The resolved table keeps both; a file
+    giving both is accepted only when they agree (a resolved case.toml), else refused
+    naming both keys."""
+    pressure = punch["pressure"]
+    if pressure == 0:
+        return
+    if punch["drive"] != "force":
+        raise InputError("punch.pressure", pressure, "is read only when punch.drive = 'force'")
+    if dim == 2:
+        raise InputError(
+            "punch.pressure", pressure,
+            "has no meaning in 2D (case.dim = 2): the monolayer's spheres have real masses, not"
+            " masses per unit depth, so there is no depth for a pressure to act over; give"
+            " punch.force [N]",
+        )  # fmt: skip
+    area = punch_face_area(punch)
+    force = pressure * area
+    if not (math.isfinite(force) and 1 / MAGNITUDE <= force <= MAGNITUDE):
+        raise InputError(
+            "punch.pressure", pressure,
+            f"makes a force of {force:g} N on a face of {area:g} m², outside"
+            f" [{1 / MAGNITUDE:g}, {MAGNITUDE:g}] N",
+        )  # fmt: skip
+    if punch["force"] > 0 and not math.isclose(punch["force"], force, rel_tol=1e-9):
+        raise InputError(
+            "punch.force", punch["force"],
+            f"and punch.pressure = {pressure:g} Pa are both given: give one or the other"
+            f" (the pressure makes {force:.6g} N on this face of {area:.6g} m²)",
+        )  # fmt: skip
+    punch["force"] = force
 
 
 def _typed(resolved: dict, source: Path | None) -> Case:

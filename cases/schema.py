@@ -20,6 +20,7 @@ __all__ = [
     "celsius",
     "kelvin",
     "SECTIONS",
+    "SWEEP_ORDERS",
     "AirSpec",
     "BoxSpec",
     "CaseSpec",
@@ -38,6 +39,10 @@ __all__ = [
     "key",
     "markdown",
 ]
+
+#: The orders of ``mechanics.sweep_order``: a copy of ``dem.nscd.SWEEP_ORDERS`` (cases/
+#: imports nothing of dem; tests/test_cases.py ties the two).
+SWEEP_ORDERS = ("table", "upward", "downward")
 
 #: Marks a key without default: the case file must give it.
 REQUIRED = MISSING
@@ -325,7 +330,18 @@ class PunchSpec:
         2.0e-3, unit="m", check=nonnegative,
         doc="velocity drive: the face stops this far below the bed's surface under it, then holds",
     )  # fmt: skip
-    force: float = key(0.0, unit="N", doc="downward force of the force drive", check=nonnegative)
+    force: float = key(
+        0.0, unit="N", check=nonnegative,
+        doc="downward force of the force drive (or give `pressure`; a resolved case holds both)",
+    )  # fmt: skip
+    pressure: float = key(
+        0.0, unit="Pa", check=nonnegative,
+        doc="force drive, 3D only: the force as a pressure on the punch face, force = pressure"
+        " × face area (box: width × depth; cylinder: π·width²/4), converted by the loader; give"
+        " `force` or `pressure`, not both (0: not given). Refused in 2D: the monolayer's"
+        " spheres have real masses, not masses per unit depth, so no depth exists for a"
+        " pressure to act over",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -380,6 +396,27 @@ class MechanicsSpec:
         0.05, unit="-", check=between(0.0, 1.0),
         doc="β: an overlapping contact separates at β·|gap|/Δt (0: overlaps are never undone)",
     )  # fmt: skip
+    sweep_order: str = key(
+        "table", check=one_of(*SWEEP_ORDERS),
+        doc="order the Gauss–Seidel sweeps visit the contacts in: 'table' (the candidate"
+        " table's sorted order), 'upward' (by the contact point's height along −gravity, from"
+        " the supports up), 'downward' (from the free surface down); without gravity"
+        " 'upward' and 'downward' are the table order (dem.nscd.NscdParameters)",
+    )  # fmt: skip
+    symmetric_sweep: bool = key(
+        False, doc="alternate the direction of successive sweeps (symmetric Gauss–Seidel)"
+    )
+    relaxation: float = key(
+        1.0, unit="-", check=Check("in (0, 2)", lambda v: 0 < v < 2),
+        doc="ω: each contact's update is r ← proj_K(ω·r_new + (1 − ω)·r_old) (1: plain"
+        " Gauss–Seidel; > 1 over-relaxation)",
+    )  # fmt: skip
+    parallel_sweep: bool = key(
+        False,
+        doc="sweep the contacts by colours in parallel (no two contacts of a colour share a"
+        " body): a Gauss–Seidel sweep in colour-major order, bitwise the same on any number"
+        " of threads",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import tomllib
 from dataclasses import fields
@@ -257,3 +258,87 @@ def test_every_bundled_case_round_trips_through_its_resolved_file(path, tmp_path
     assert again == case
     assert again.particles == case.particles and again.lattice == case.lattice
     assert again.box == case.box and again.heat == case.heat
+
+
+# ------------------------------------------------------------------ the sweep options
+def test_sweep_keys_default_to_the_solvers_defaults_and_are_validated():
+    # The schema copies the choice list and the defaults (cases/ imports nothing of dem):
+    # tie both to dem.nscd, so that a new order or a changed default there fails here.
+    from dataclasses import fields as dataclass_fields
+
+    from cases.schema import SWEEP_ORDERS as SCHEMA_ORDERS
+    from cases.schema import MechanicsSpec
+    from dem.nscd import SWEEP_ORDERS, NscdParameters
+
+    assert SCHEMA_ORDERS == SWEEP_ORDERS
+    check = next(f for f in dataclass_fields(MechanicsSpec) if f.name == "sweep_order")
+    assert check.metadata["check"].text == "one of " + ", ".join(map(repr, SWEEP_ORDERS))
+    solver = {f.name: f.default for f in dataclass_fields(NscdParameters)}
+    mechanics = load_case(FLAGSHIP).mechanics
+    assert mechanics.sweep_order == solver["sweep_order"] == "table"
+    assert mechanics.symmetric_sweep is solver["symmetric"] is False
+    assert mechanics.relaxation == solver["relaxation"] == 1.0
+    assert mechanics.parallel_sweep is solver["parallel"] is False
+    given = load_case(
+        FLAGSHIP,
+        ["mechanics.sweep_order=upward", "mechanics.symmetric_sweep=true",
+         "mechanics.relaxation=1.3", "mechanics.parallel_sweep=true"],
+    ).mechanics  # fmt: skip
+    assert (given.sweep_order, given.symmetric_sweep) == ("upward", True)
+    assert (given.relaxation, given.parallel_sweep) == (1.3, True)
+    for override, reason in (
+        ("mechanics.sweep_order=sideways", "one of 'table', 'upward', 'downward'"),
+        ("mechanics.relaxation=2.0", "in (0, 2)"),
+        ("mechanics.relaxation=0", "in (0, 2)"),
+        ("mechanics.symmetric_sweep=1", "true or false"),
+        ("mechanics.parallel_sweep=yes", "true or false"),
+    ):
+        with pytest.raises(InputError, match=re.escape(reason)) as caught:
+            load_case(FLAGSHIP, [override])
+        assert override.partition("=")[0] in str(caught.value)
+
+
+# ------------------------------------------------------------------ punch.pressure
+PUNCH_3D = CASES_DIR / "punch_3d.toml"
+
+
+@pytest.mark.parametrize(
+    ("shape", "extra", "area"),
+    [
+        # The face areas typed in from the geometry: π r² of the 20 mm cylinder, w × d of a
+        # 20 × 10 mm box, w² of a box whose depth is 0 (= width).
+        ("cylinder", [], 3.141592653589793 * 0.01**2),
+        ("box", ["punch.depth=0.01"], 0.02 * 0.01),
+        ("box", [], 0.02 * 0.02),
+    ],
+)
+def test_punch_pressure_becomes_the_force_on_the_face(shape, extra, area, tmp_path):
+    base = ["punch.drive=force", "punch.width=0.02", f"punch.shape={shape}", *extra]
+    case = load_case(PUNCH_3D, [*base, "punch.pressure=2.5e4"])
+    assert case.punch.force == pytest.approx(2.5e4 * area, rel=1e-12)  # round-off only
+    # The resolved case holds both, consistent, and reads back to the same case.
+    written = tmp_path / "resolved.toml"
+    write_case(case, written)
+    assert load_case(written) == case and load_case(written).punch.force == case.punch.force
+    # The force the rest of the code reads is the one given directly (pressure 0).
+    direct = load_case(PUNCH_3D, [*base, f"punch.force={case.punch.force!r}"])
+    assert direct.punch == dataclasses.replace(case.punch, pressure=0.0)
+
+
+@pytest.mark.parametrize(
+    ("case_path_", "overrides", "names"),
+    [
+        (PUNCH_3D, ["punch.drive=force", "punch.force=2.0", "punch.pressure=1e4"],
+         ("punch.force", "punch.pressure")),
+        (PUNCH_3D, ["punch.pressure=1e4"], ("punch.pressure", "punch.drive = 'force'")),
+        (FLAGSHIP, ["punch.drive=force", "punch.pressure=1e4"], ("punch.pressure", "2D")),
+        (PUNCH_3D, ["punch.drive=force", "punch.pressure=-1"], ("punch.pressure", ">= 0")),
+    ],
+    ids=["both", "velocity drive", "2D", "negative"],
+)  # fmt: skip
+def test_punch_pressure_is_refused_where_it_cannot_mean_one_force(case_path_, overrides, names):
+    with pytest.raises(InputError) as caught:
+        load_case(case_path_, overrides)
+    message = str(caught.value)
+    assert all(name in message for name in names), message
+    assert "\n" not in message
