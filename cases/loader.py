@@ -22,6 +22,7 @@ import tomli_w
 from cases.budget import check_case
 from cases.errors import InputError
 from cases.lattice import lattice_geometry
+from cases.names import check_name
 from cases.schema import (
     CELSIUS_TO_KELVIN,
     SECTIONS,
@@ -453,6 +454,9 @@ def _check_smoke(smoke: list) -> None:
 
 
 def _cross_checks(resolved: dict, dim: int) -> None:
+    # The name becomes the run directory (runs/<name>/...): refused here, when the case is
+    # read, with the rule dem.rundir applies, rather than only when a run makes it.
+    check_name("case.name", resolved["case"]["name"])
     _check_smoke(resolved["case"]["smoke"])
     materials = resolved["materials"]
     particles = resolved["particles"]

@@ -94,7 +94,9 @@ def build_scene(case: Case) -> Scene:
     if particles.initial == "packed":
         from dem.io.state import read_state  # the state module needs h5py: import on demand
 
-        packed = read_state(case.path_of(particles.packed_state))
+        # ordered: the run starts from this candidate table (warm start, bitwise resume),
+        # so an unsorted one is refused here, naming the file, not mid-run by the detector.
+        packed = read_state(case.path_of(particles.packed_state), ordered=True)
         if packed.bodies.count != particles.count or packed.dim != dim:
             raise InputError(
                 "particles.packed_state",

@@ -101,11 +101,13 @@ def load(path: str | Path) -> Problem:
     Raises
     ------
     InputError
-        If the file is missing or not HDF5, lacks an entry of the layout (the error names
+        If the file is missing, a directory or not HDF5, lacks an entry of the layout (the error names
         the file and the entry, e.g. ``/fclib_local/W/x``), or holds inconsistent data
         (sizes, an unknown storage code, indices out of range, non-finite values, μ < 0).
     """
     path = Path(path)
+    if path.is_dir():  # not "no such file": it exists (issue 14, finding 10)
+        raise InputError(str(path), "/", "is a directory, not an FCLIB problem file")
     if not path.is_file():
         raise InputError(str(path), "/", "no such file")
     try:

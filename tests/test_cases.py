@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 import tomllib
 from dataclasses import fields
@@ -342,3 +343,33 @@ def test_punch_pressure_is_refused_where_it_cannot_mean_one_force(case_path_, ov
     message = str(caught.value)
     assert all(name in message for name in names), message
     assert "\n" not in message
+
+
+# ------------------------------------------------------------------ case.name
+BAD_NAMES = ["../../escaped", "/tmp/abs", "a/b", "a\\b", "..", ".", ".hidden", "", "nul\0byte"]
+
+
+@pytest.mark.parametrize("name", BAD_NAMES)
+def test_a_case_name_that_is_not_a_plain_name_is_refused_on_loading(name):
+    # Refused by the loader (before any command makes a directory), one line naming the key
+    # and the value, by the rule the run directory applies: both give the same message.
+    from dem.rundir import check_name as rundir_check
+
+    with pytest.raises(InputError) as caught:
+        # A JSON string is a TOML basic string (the NUL as \u0000).
+        load_case(FLAGSHIP, [f"case.name={json.dumps(name)}"])
+    assert caught.value.field == "case.name" and caught.value.value == name
+    assert str(caught.value).startswith(f"case.name = {name!r}: ")
+    assert "\n" not in str(caught.value).replace(repr(name), "")
+    with pytest.raises(InputError) as by_rundir:
+        rundir_check("case.name", name)
+    assert str(by_rundir.value) == str(caught.value)
+
+
+def test_plain_case_names_pass_both_checks():
+    from cases.names import check_name
+    from dem.rundir import check_name as rundir_check
+
+    for name in ("punch_2d", "a.b", "x..y", "name with spaces", "été"):
+        assert check_name("case.name", name) == rundir_check("case.name", name) == name
+        assert load_case(FLAGSHIP, [f'case.name="{name}"']).case.name == name

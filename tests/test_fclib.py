@@ -185,6 +185,11 @@ def test_load_names_the_file_and_the_missing_entry(tmp_path):
 def test_load_rejects_bad_files(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         load(tmp_path / "absent.hdf5")
+    folder = tmp_path / "folder.hdf5"
+    folder.mkdir()
+    with pytest.raises(InputError) as caught:  # it exists: not "no such file"
+        load(folder)
+    assert str(caught.value) == f"{folder} = '/': is a directory, not an FCLIB problem file"
     text = tmp_path / "text.hdf5"
     text.write_text("not hdf5")
     with pytest.raises(InputError, match="not a readable HDF5 file"):
@@ -489,3 +494,13 @@ def test_a_prepared_problem_solves_as_the_problem_and_keeps_its_buffers():
         assert np.array_equal(other.r, direct.r) and np.array_equal(other.u, direct.u)
         assert other.iterations == direct.iterations and other.error == direct.error
     assert first.u is not again.u  # the returned u is a copy, not the prepared buffer
+
+
+def test_the_fclib_command_says_a_directory_is_a_directory(tmp_path, capsys):
+    from coupling.cli import main
+    from dem.errors import EXIT_INPUT_ERROR
+
+    assert main(["fclib", str(tmp_path)]) == EXIT_INPUT_ERROR
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"{tmp_path} = '/': is a directory" in err and "no such file" not in err, err
