@@ -6,7 +6,9 @@ rejects unknown keys, checks every value's type and range, fills defaults, conve
 temperatures from °C to K (the only conversion in the workbench) and returns a frozen
 :class:`Case`. ``case.resolved`` keeps the validated tables in the file's units, with
 every default filled in: :func:`write_case` writes it, and loading that file gives the
-same case again.
+same case again. One value's type and magnitude are checked by :mod:`cases.values`, a
+name that becomes a path by :mod:`cases.names`, the memory and steps a case needs by
+:mod:`cases.budget`.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from cases.schema import (
     RunSpec,
     file_key,
 )
+from cases.values import MAGNITUDE, check_finite, check_type, is_number
 
 __all__ = [
     "MAGNITUDE",
@@ -217,9 +220,9 @@ def validate_compare_options(mesh_size: object = None, width: object = None) -> 
     for option, value in (("--mesh-size", mesh_size), ("--width", width)):
         if value is None:
             continue
-        if not _is_number(value) or not math.isfinite(value) or value <= 0:
+        if not is_number(value) or not math.isfinite(value) or value <= 0:
             raise InputError(option, value, "must be a finite length > 0 [m]")
-        _check_finite(option, value)
+        check_finite(option, value)
 
 
 def write_case(case: Case, path: str | Path) -> None:
@@ -324,7 +327,7 @@ def _fill(where: str, table: dict, spec: type, dim: int | None, resolved: dict) 
         if name not in table and (where, name) in _DERIVED:
             derived = _DERIVED[(where, name)]({**resolved, where: out})
         if name in table:
-            value = _check_type(path, table[name], f, dim)
+            value = check_type(path, table[name], f, dim)
         elif derived is not MISSING:
             value = derived
         elif f.default is not MISSING:
@@ -350,91 +353,6 @@ def _fill(where: str, table: dict, spec: type, dim: int | None, resolved: dict) 
             for k, p in enumerate(out["pair"])
         ]
     return out
-
-
-def _check_type(path: str, value: object, f, dim: int | None) -> object:
-    kind = f.metadata.get("kind")
-    declared = f.type if isinstance(f.type, str) else f.type.__name__
-    if kind == "vector":
-        if not isinstance(value, list) or not all(_is_number(v) for v in value):
-            raise InputError(path, value, "must be a list of numbers")
-        if dim is not None and len(value) != dim:
-            raise InputError(path, value, f"must have {dim} components (case.dim = {dim})")
-        if not all(math.isfinite(v) for v in value):
-            raise InputError(path, value, "every component must be finite (no NaN or inf)")
-        for k, v in enumerate(value):
-            _check_finite(f"{path}[{k}]", v)
-        return [float(v) for v in value]
-    if kind == "points":
-        if not isinstance(value, list) or not all(
-            isinstance(p, list) and all(_is_number(v) for v in p) for p in value
-        ):
-            raise InputError(path, value, "must be a list of points [x, y] (or [x, y, z])")
-        if dim is not None and any(len(p) != dim for p in value):
-            raise InputError(
-                path, value, f"every point must have {dim} components (case.dim = {dim})"
-            )
-        if not all(math.isfinite(v) for p in value for v in p):
-            raise InputError(path, value, "every component must be finite (no NaN or inf)")
-        for k, p in enumerate(value):
-            for v in p:
-                _check_finite(f"{path}[{k}]", v)
-        return [[float(v) for v in p] for p in value]
-    if kind == "floats":
-        if not isinstance(value, list) or not all(_is_number(v) for v in value):
-            raise InputError(path, value, "must be a list of numbers")
-        if not all(math.isfinite(v) for v in value):
-            raise InputError(path, value, "every value must be finite (no NaN or inf)")
-        for k, v in enumerate(value):
-            _check_finite(f"{path}[{k}]", v)
-        return [float(v) for v in value]
-    if declared == "float":
-        if not _is_number(value):
-            raise InputError(path, value, "must be a number")
-        _check_finite(path, value)
-        return float(value)
-    if declared == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(path, value, "must be an integer")
-        if abs(value) > MAGNITUDE:
-            raise InputError(path, value, f"must be at most {MAGNITUDE:g} in magnitude")
-        return value
-    if declared == "bool":
-        if not isinstance(value, bool):
-            raise InputError(path, value, "must be true or false")
-        return value
-    if declared == "str":
-        if not isinstance(value, str):
-            raise InputError(path, value, "must be a string")
-        return value
-    if declared == "list":
-        if not isinstance(value, list):
-            raise InputError(path, value, "must be a list")
-        return value
-    raise TypeError(f"schema field {path} has an unsupported type {declared}")
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-#: Largest magnitude of a number in a case, and smallest of a non-zero one. The model
-#: multiplies up to about six of them (σ·T⁴·area, m·v², ρ·c_p·R³, impulses squared in the
-#: solver's residual); within 1e±50 such products stay inside float64's 1e±308, so an
-#: absurd value (a density of 1e300, a conductivity of 1e200, a step of 1e-300 s) is
-#: refused here, by name, rather than turning into NaN or inf mid-run (issue 14).
-MAGNITUDE = 1e50
-
-
-def _check_finite(path: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise InputError(path, value, "must be finite (no NaN or inf)")
-    if value != 0 and not 1 / MAGNITUDE <= abs(value) <= MAGNITUDE:
-        raise InputError(
-            path, value,
-            f"must be 0 or of magnitude between {1 / MAGNITUDE:g} and {MAGNITUDE:g} "
-            "(beyond, the model's products overflow or vanish in double precision)",
-        )  # fmt: skip
 
 
 _PUNCH_PLACEHOLDERS = {"width": 1.0, "height": 1.0, "material": ""}

@@ -373,3 +373,31 @@ def test_plain_case_names_pass_both_checks():
     for name in ("punch_2d", "a.b", "x..y", "name with spaces", "été"):
         assert check_name("case.name", name) == rundir_check("case.name", name) == name
         assert load_case(FLAGSHIP, [f'case.name="{name}"']).case.name == name
+
+
+# ------------------------------------------------------------------ the schema's modules
+def test_the_schema_split_keeps_its_import_paths_and_its_size():
+    # Issue 13: cases/schema.py (716 lines) split into the key DSL (cases.keys), the scene's
+    # sections (cases.spec_scene) and the run's (cases.spec_run); the loader's value checks
+    # into cases.values. What others import from the old homes is the same object there.
+    import importlib
+    import inspect
+
+    import cases.loader
+    import cases.schema
+
+    old_schema = ["CELSIUS_TO_KELVIN", "SECTIONS", "SWEEP_ORDERS", "celsius", "kelvin", "key",
+                  "file_key", "markdown", "CompareSpec", "HeatSpec", "MechanicsSpec", "PunchSpec",
+                  "PairSpec", "MaterialSpec", "REQUIRED", "Check", "between", "one_of"]  # fmt: skip
+    for name in old_schema:
+        assert hasattr(cases.schema, name), name
+    assert cases.loader.MAGNITUDE == 1e50 and "MAGNITUDE" in cases.loader.__all__
+    for module_name in ("keys", "spec_scene", "spec_run", "schema", "values", "names", "loader"):
+        module = importlib.import_module(f"cases.{module_name}")
+        assert module.__doc__ and module.__all__, module_name
+        for name in module.__all__:
+            assert hasattr(module, name), f"cases.{module_name}.{name}"
+        assert len(inspect.getsource(module).splitlines()) < 600, module_name
+    for spec, _, _ in cases.schema.SECTIONS.values():
+        home = importlib.import_module(spec.__module__)
+        assert getattr(cases.schema, spec.__name__) is getattr(home, spec.__name__)
