@@ -529,3 +529,27 @@ def test_step_log_append_checks_the_header(tmp_path):
     assert _read_csv(path) == [["step", "time"], ["1", "0.5"], ["2", "1.0"]]
     with pytest.raises(InputError, match="header"):
         StepLog(path, columns=("step", "kinetic_energy"), append=True)
+
+
+def test_the_state_modules_split_keeps_the_old_import_paths():
+    # Issue 13: dem/io/state.py (707 lines) split: the layout and the value checks moved
+    # to dem.io.state_layout; what others import from dem.io.state is the same object.
+    import importlib
+    import inspect
+
+    import dem.io.state as state
+    import dem.io.state_layout as layout
+
+    for name in ("FORMAT", "SCHEMA", "VERSION", "VALUE_CHECKS", "check_values"):
+        assert getattr(state, name) is getattr(layout, name), name
+    for module in (state, layout):
+        assert module.__doc__ and all(hasattr(module, name) for name in module.__all__)
+        assert len(inspect.getsource(module).splitlines()) < 600, module.__name__
+    assert importlib.import_module("dem.io").read_state is state.read_state
+    # The datasets without a value check are the ones that had none before the move: a
+    # bool flag, two lists of names, the antagonist (checked against its kind in
+    # check_values) and the punch's surface reference.
+    keys = {f"{group}/{name}" for group, rows in SCHEMA.items() for name, *_ in rows}
+    unchecked = {"bodies/fixed", "materials/name", "walls/names", "candidates/antagonist",
+                 "punch/surface_reference"}  # fmt: skip
+    assert keys - set(state.VALUE_CHECKS) == unchecked

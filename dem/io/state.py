@@ -1,12 +1,14 @@
 """The state file: one HDF5 file holding everything needed to rebuild a :class:`Scene` bitwise.
 
-The layout is documented in ``docs/state-format.md`` and declared once here, in
-:data:`SCHEMA`: the writer, the reader and the validation all follow that table, so the
-three cannot drift apart. The file is what later stages read (the FEM reference builds its
-geometry from it, the comparison takes the DEM temperatures from it, a restart resumes from
-it), hence the strict reading: a file that is not a demfem state of a known version, or
-whose datasets have the wrong dtype or shape, raises :class:`dem.errors.InputError` naming
-the file and the offending entry, never a bare h5py traceback.
+The layout is documented in ``docs/state-format.md`` and declared once, in
+:data:`SCHEMA` (:mod:`dem.io.state_layout`, with the values each dataset may hold,
+:data:`VALUE_CHECKS`; both re-exported here): the writer and the reader below and the
+validation all follow those tables, so the three cannot drift apart. The file is what
+later stages read (the FEM reference builds its geometry from it, the comparison takes
+the DEM temperatures from it, a restart resumes from it), hence the strict reading: a
+file that is not a demfem state of a known version, or whose datasets have the wrong
+dtype or shape, raises :class:`dem.errors.InputError` naming the file and the offending
+entry, never a bare h5py traceback.
 
 Writing is atomic: the file is written under a temporary name in the target directory,
 flushed to disk and renamed over the target (``os.replace``), so a run killed while
@@ -21,32 +23,26 @@ import secrets
 import shutil
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import fields
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from dem.bodies import Bodies, Material, MaterialTable, rot_dim
-from dem.contacts import (
-    SPHERE_PUNCH,
-    SPHERE_SPHERE,
-    SPHERE_WALL,
-    STATUS_NO_CONTACT,
-    STATUS_SLIP,
-    STATUS_STICK,
-    CandidateTable,
-)
+from dem.contacts import CandidateTable
 from dem.errors import InputError
-from dem.obstacles import (
-    DRIVE_FORCE,
-    DRIVE_VELOCITY,
-    PUNCH_BOX,
-    PUNCH_CYLINDER,
-    Punch,
-    PunchDrive,
-    Walls,
+from dem.io.state_layout import (
+    FORMAT,
+    MATERIAL_FIELDS,
+    OPTIONAL_GROUPS,
+    SCHEMA,
+    SIZE_OF,
+    STRING,
+    VALUE_CHECKS,
+    VERSION,
+    check_values,
 )
+from dem.obstacles import Punch, PunchDrive, Walls
 from dem.scene import Scene
 
 __all__ = [
@@ -61,89 +57,6 @@ __all__ = [
     "read_state_arrays",
     "write_state",
 ]
-
-#: Value of the root attribute ``format``.
-FORMAT = "demfem-state"
-#: Value of the root attribute ``version``; bumped on any incompatible layout change.
-VERSION = 1
-
-_STR = "str"  # marker dtype of variable-length UTF-8 string datasets
-_MATERIAL_FIELDS = tuple(f.name for f in fields(Material) if f.name != "name")
-_MATERIAL_UNITS = {
-    "density": "kg/m^3",
-    "young_modulus": "Pa",
-    "poisson_ratio": "1",
-    "conductivity": "W/(m*K)",
-    "heat_capacity": "J/(kg*K)",
-    "emissivity": "1",
-}
-
-#: The layout: group -> ((dataset, dtype, shape, units), ...). Shape symbols: ``dim``
-#: (2 or 3), ``rot`` (rotational dofs, 1 or 3), ``N`` particles, ``M`` materials,
-#: ``W`` walls, ``C`` candidates. Units follow UDUNITS spelling; ``"1"`` is a dimensionless
-#: quantity and ``""`` marks a non-quantity (an id, a code, a counter, a flag, a name).
-SCHEMA: dict[str, tuple[tuple[str, object, tuple[str, ...], str], ...]] = {
-    "scene": (
-        ("box", np.float64, ("dim",), "m"),
-        ("gravity", np.float64, ("dim",), "m/s^2"),
-        ("time", np.float64, (), "s"),
-        ("step", np.int64, (), ""),
-        ("air_temperature", np.float64, (), "K"),
-    ),
-    "bodies": (
-        ("position", np.float64, ("N", "dim"), "m"),
-        ("velocity", np.float64, ("N", "dim"), "m/s"),
-        ("spin", np.float64, ("N", "rot"), "rad/s"),
-        ("radius", np.float64, ("N",), "m"),
-        ("material", np.int64, ("N",), ""),
-        ("mass", np.float64, ("N",), "kg"),
-        ("inertia", np.float64, ("N",), "kg*m^2"),
-        ("temperature", np.float64, ("N",), "K"),
-        ("heat_capacity", np.float64, ("N",), "J/K"),
-        ("fixed", np.bool_, ("N",), ""),
-    ),
-    "materials": (
-        ("name", _STR, ("M",), ""),
-        *((name, np.float64, ("M",), _MATERIAL_UNITS[name]) for name in _MATERIAL_FIELDS),
-        ("friction", np.float64, ("M", "M"), "1"),
-        ("restitution", np.float64, ("M", "M"), "1"),
-    ),
-    "walls": (
-        ("names", _STR, ("W",), ""),
-        ("normal", np.float64, ("W", "dim"), "1"),
-        ("offset", np.float64, ("W",), "m"),
-        ("material", np.int64, ("W",), ""),
-        ("temperature", np.float64, ("W",), "K"),
-    ),
-    # Optional: present only when the scene has a punch.
-    "punch": (
-        ("shape", np.int64, (), ""),
-        ("centre", np.float64, ("dim",), "m"),
-        ("half", np.float64, ("dim",), "m"),
-        ("velocity", np.float64, ("dim",), "m/s"),
-        ("material", np.int64, (), ""),
-        ("temperature", np.float64, (), "K"),
-        ("mass", np.float64, (), "kg"),
-        ("surface_reference", np.float64, (), "m"),
-        ("drive_mode", np.int64, (), ""),
-        ("drive_speed", np.float64, (), "m/s"),
-        ("drive_depth", np.float64, (), "m"),
-        ("drive_force", np.float64, (), "N"),
-    ),
-    "candidates": (
-        ("kind", np.int64, ("C",), ""),
-        ("candidate", np.int64, ("C",), ""),
-        ("antagonist", np.int64, ("C",), ""),
-        ("gap", np.float64, ("C",), "m"),
-        ("normal", np.float64, ("C", "dim"), "1"),
-        ("point", np.float64, ("C", "dim"), "m"),
-        ("impulse", np.float64, ("C", "dim"), "N*s"),
-        ("status", np.int8, ("C",), ""),
-    ),
-}
-_OPTIONAL_GROUPS = ("punch",)
-# The dataset whose length defines each size symbol.
-_SIZE_OF = {"N": "bodies/radius", "M": "materials/name", "W": "walls/names", "C": "candidates/kind"}
 
 
 # --------------------------------------------------------------------------------------
@@ -181,7 +94,7 @@ def write_state(
     path = Path(path)
     arrays = _scene_arrays(scene)
     sizes = {"dim": scene.dim, "rot": rot_dim(scene.dim)}
-    sizes |= {symbol: len(arrays[key]) for symbol, key in _SIZE_OF.items()}
+    sizes |= {symbol: len(arrays[key]) for symbol, key in SIZE_OF.items()}
     # Validate everything before the file is created, so a bad scene writes nothing.
     datasets = []
     for group_name, schema in SCHEMA.items():
@@ -251,7 +164,7 @@ def _scene_arrays(scene: Scene) -> dict[str, object]:
         "materials/restitution": materials.restitution,
         "walls/names": list(walls.names),
     }
-    for name in _MATERIAL_FIELDS:
+    for name in MATERIAL_FIELDS:
         arrays[f"materials/{name}"] = [getattr(m, name) for m in materials.materials]
     for group, source in (("bodies", bodies), ("walls", walls), ("candidates", table)):
         for name, *_ in SCHEMA[group]:
@@ -267,7 +180,7 @@ def _scene_arrays(scene: Scene) -> dict[str, object]:
 def _canonical(value: object, dtype: object, shape: tuple[str, ...], sizes: dict) -> np.ndarray:
     """``value`` as an array of the layout's dtype and shape (ValueError if impossible)."""
     expected = tuple(sizes[symbol] for symbol in shape)
-    if dtype is _STR:
+    if dtype is STRING:
         array = np.array([str(v) for v in value], dtype=object)
     else:
         array = np.asarray(value)
@@ -282,7 +195,7 @@ def _canonical(value: object, dtype: object, shape: tuple[str, ...], sizes: dict
 
 
 def _create(group: h5py.Group, name: str, value: np.ndarray, dtype: object) -> h5py.Dataset:
-    if dtype is _STR:
+    if dtype is STRING:
         return group.create_dataset(name, data=value, dtype=h5py.string_dtype())
     # A Fletcher-32 checksum per chunk turns silent data corruption (a flipped bit in a
     # checkpoint) into a read error; HDF5 can only filter chunked, hence non-scalar, data.
@@ -366,7 +279,7 @@ def read_state(path: str | os.PathLike, ordered: bool = False) -> Scene:
         materials=tuple(
             Material(
                 name=str(arrays["materials/name"][k]),
-                **{name: float(arrays[f"materials/{name}"][k]) for name in _MATERIAL_FIELDS},
+                **{name: float(arrays[f"materials/{name}"][k]) for name in MATERIAL_FIELDS},
             )
             for k in range(len(arrays["materials/name"]))
         ),
@@ -515,7 +428,7 @@ def _read_checked(file: h5py.File, path: Path, ordered: bool = False) -> dict[st
     if not isinstance(dim, int | np.integer) or dim not in (2, 3):
         raise InputError(str(path), dim, "attribute 'dim' must be 2 or 3")
     sizes = {"dim": int(dim), "rot": rot_dim(int(dim))}
-    for symbol, key in _SIZE_OF.items():
+    for symbol, key in SIZE_OF.items():
         node = file.get(key)
         if not isinstance(node, h5py.Dataset) or node.ndim != 1:
             raise InputError(str(path), f"/{key}", "missing, or not a one-dimensional dataset")
@@ -523,7 +436,7 @@ def _read_checked(file: h5py.File, path: Path, ordered: bool = False) -> dict[st
 
     arrays: dict[str, np.ndarray] = {"dim": np.int64(dim)}
     for group_name, schema in SCHEMA.items():
-        if group_name in _OPTIONAL_GROUPS and group_name not in file:
+        if group_name in OPTIONAL_GROUPS and group_name not in file:
             continue
         for name, dtype, shape, _ in schema:
             key = f"{group_name}/{name}"
@@ -536,8 +449,8 @@ def _read_checked(file: h5py.File, path: Path, ordered: bool = False) -> dict[st
                     str(path), f"/{key}", f"has shape {node.shape}, expected {expected} {shape}"
                 )
             is_str = h5py.check_string_dtype(node.dtype) is not None
-            if (dtype is _STR) != is_str or (not is_str and node.dtype != np.dtype(dtype)):
-                expected_dtype = "string" if dtype is _STR else np.dtype(dtype)
+            if (dtype is STRING) != is_str or (not is_str and node.dtype != np.dtype(dtype)):
+                expected_dtype = "string" if dtype is STRING else np.dtype(dtype)
                 raise InputError(
                     str(path), f"/{key}", f"has dtype {node.dtype}, expected {expected_dtype}"
                 )
@@ -547,158 +460,6 @@ def _read_checked(file: h5py.File, path: Path, ordered: bool = False) -> dict[st
                 raise InputError(str(path), f"/{key}", f"cannot be read ({exc})") from exc
     check_values(arrays, path, ordered)
     return arrays
-
-
-# --------------------------------------------------------------------------------------
-# Values
-
-
-def _finite(low: float | None = None, strict: bool = False, allow_inf: bool = False):
-    """A value test: no NaN, finite unless ``allow_inf`` (+inf only), above ``low``."""
-
-    def test(value: np.ndarray, sizes: dict) -> tuple[np.ndarray, str]:
-        bad = np.isnan(value) | (np.isinf(value) if not allow_inf else np.isneginf(value))
-        what = "finite" if not allow_inf else "a number (not NaN)"
-        if low is not None:
-            bad |= value <= low if strict else value < low
-            what += f" and {'>' if strict else '>='} {low:g}"
-        return bad, f"must be {what}"
-
-    return test
-
-
-def _index(size: str, low: int = 0):
-    """A value test: an integer in [low, sizes[size])."""
-
-    def test(value: np.ndarray, sizes: dict) -> tuple[np.ndarray, str]:
-        bad = (value < low) | (value >= sizes[size])
-        return bad, f"must be an index in [{low}, {sizes[size]}) ({size} = {sizes[size]})"
-
-    return test
-
-
-def _codes(*codes: int):
-    def test(value: np.ndarray, sizes: dict) -> tuple[np.ndarray, str]:
-        return ~np.isin(value, codes), f"must be one of {', '.join(map(str, codes))}"
-
-    return test
-
-
-#: What each dataset's values must be (beyond its dtype and shape): ``group/name`` -> a
-#: test of the array (or of the array and the sizes) returning (bad mask, what was
-#: expected). A packed state or a checkpoint is read before anything is written, so a NaN
-#: clock, a negative step or a candidate naming a body that does not exist is refused
-#: there, naming the file and the dataset, never mid-run (issue 14, finding 1).
-VALUE_CHECKS: dict[str, object] = {
-    "scene/box": _finite(0.0, strict=True),
-    "scene/gravity": _finite(),
-    "scene/time": _finite(0.0),
-    "scene/step": lambda v, sizes: (v < 0, "must be >= 0"),
-    "scene/air_temperature": _finite(0.0, strict=True),
-    "bodies/position": _finite(),
-    "bodies/velocity": _finite(),
-    "bodies/spin": _finite(),
-    "bodies/radius": _finite(0.0, strict=True),
-    "bodies/material": _index("M"),
-    # Infinite mass, inertia or capacity: a body held fixed (in place or in temperature).
-    "bodies/mass": _finite(0.0, strict=True, allow_inf=True),
-    "bodies/inertia": _finite(0.0, strict=True, allow_inf=True),
-    "bodies/temperature": _finite(0.0, strict=True),
-    "bodies/heat_capacity": _finite(0.0, strict=True, allow_inf=True),
-    **{f"materials/{name}": _finite() for name in _MATERIAL_FIELDS},
-    "materials/density": _finite(0.0, strict=True),
-    "materials/young_modulus": _finite(0.0, strict=True),
-    "materials/conductivity": _finite(0.0),
-    "materials/heat_capacity": _finite(0.0, strict=True),
-    "materials/friction": _finite(0.0),
-    "materials/restitution": lambda v, sizes: (~((v >= 0) & (v <= 1)), "must be in [0, 1]"),
-    "walls/normal": _finite(),
-    "walls/offset": _finite(),
-    "walls/material": _index("M"),
-    "walls/temperature": _finite(0.0, strict=True),
-    "punch/shape": _codes(PUNCH_BOX, PUNCH_CYLINDER),
-    "punch/centre": _finite(),
-    "punch/half": _finite(0.0, strict=True),
-    "punch/velocity": _finite(),
-    "punch/material": _index("M"),
-    "punch/temperature": _finite(0.0, strict=True),
-    "punch/mass": _finite(0.0, strict=True, allow_inf=True),
-    "punch/drive_mode": _codes(DRIVE_VELOCITY, DRIVE_FORCE),
-    "punch/drive_speed": _finite(),
-    "punch/drive_depth": _finite(),
-    "punch/drive_force": _finite(),
-    "candidates/kind": _codes(SPHERE_SPHERE, SPHERE_WALL, SPHERE_PUNCH),
-    "candidates/candidate": _index("N"),
-    "candidates/gap": _finite(),
-    "candidates/normal": _finite(),
-    "candidates/point": _finite(),
-    "candidates/impulse": _finite(),
-    "candidates/status": _codes(STATUS_NO_CONTACT, STATUS_STICK, STATUS_SLIP),
-}
-
-
-def check_values(
-    arrays: Mapping[str, np.ndarray], path: str | os.PathLike, ordered: bool = False
-) -> None:
-    """Refuse a state whose values cannot describe a scene (:data:`VALUE_CHECKS`, and the
-    antagonist of each candidate a body of its kind).
-
-    Parameters
-    ----------
-    arrays : the layout's datasets by ``group/name`` (:func:`read_state_arrays`' keys)
-    path : the file, for the message
-    ordered : also require the candidate table sorted by (kind, candidate, antagonist)
-        without repeats, as the detector does (every table the workbench writes is; a run
-        restarting from the table needs it)
-
-    Raises
-    ------
-    InputError
-        naming the file, the dataset and entry, the value and what was expected.
-    """
-    path = str(path)
-    sizes = {
-        "N": len(arrays["bodies/radius"]),
-        "M": len(arrays["materials/name"]),
-        "W": len(arrays["walls/names"]),
-    }
-    for key, test in VALUE_CHECKS.items():
-        if key not in arrays:
-            continue  # an optional group (the punch) that is absent
-        value = np.asarray(arrays[key])
-        bad, expected = test(value, sizes)
-        bad = np.asarray(bad)
-        if bad.any():
-            where = np.argwhere(bad.reshape(value.shape) if value.ndim else bad[None])[0]
-            entry = value[tuple(where)] if value.ndim else value[()]
-            index = "" if value.ndim == 0 else "[" + ", ".join(map(str, where)) + "]"
-            raise InputError(f"{path}:/{key}{index}", entry.item(), expected)
-    kind, candidate, antagonist = (
-        np.asarray(arrays[f"candidates/{name}"]) for name in ("kind", "candidate", "antagonist")
-    )
-    sphere = kind == SPHERE_SPHERE
-    limit = np.where(sphere, sizes["N"], np.where(kind == SPHERE_WALL, sizes["W"], 1))
-    low = np.where(sphere, candidate + 1, 0)  # a sphere pair is listed once, i < j
-    bad = np.flatnonzero((antagonist < low) | (antagonist >= limit))
-    if bad.size:
-        k = int(bad[0])
-        raise InputError(
-            f"{path}:/candidates/antagonist[{k}]", int(antagonist[k]),
-            f"must name a body of its kind {int(kind[k])} (a particle j > candidate "
-            f"{int(candidate[k])} below {sizes['N']}, a wall below {sizes['W']}, or 0 for the punch)",
-        )  # fmt: skip
-    if ordered and kind.size > 1:
-        keys = (kind * (sizes["N"] + 1) + candidate) * (
-            max(sizes["N"], sizes["W"]) + 1
-        ) + antagonist
-        bad = np.flatnonzero(np.diff(keys) <= 0)
-        if bad.size:
-            k = int(bad[0]) + 1
-            raise InputError(
-                f"{path}:/candidates[{k}]",
-                [int(kind[k]), int(candidate[k]), int(antagonist[k])],
-                "(kind, candidate, antagonist) must be strictly increasing down the table",
-            )
 
 
 def _load(node: h5py.Dataset) -> np.ndarray:
