@@ -95,6 +95,7 @@ __all__ = [
     "compare",
     "penetration_length",
     "run_dem",
+    "scene_facts",
     "verdict",
     "write_metrics",
 ]
@@ -198,6 +199,7 @@ def compare(
     timings["fem_march"] = time.perf_counter() - started
 
     metrics = _assemble_metrics(case, simulation, frozen, model, marched, diameter, width)
+    metrics["scene"] = scene_facts(simulation, frozen, marched.dem_theta[-1])
     metrics["probes"]["names"] = probe_names
     metrics["probes"]["particles"] = [int(simulation.heat.probes[n]) for n in probe_names]
     metrics["probes"]["positions"] = probe_points.tolist()
@@ -234,6 +236,59 @@ def compare(
     if run_dir is not None:
         _write(run_dir, problem, marched, metrics, frozen.scene.time, cold, hot)
     return result
+
+
+# ------------------------------------------------------------------ what can be compared
+def scene_facts(simulation, frozen, dem_theta: np.ndarray) -> dict:
+    """What the verdict needs to tell whether the scene has anything a continuum can be
+    compared with (:func:`coupling.verdict.verdict`, ``metrics["scene"]``).
+
+    Parameters
+    ----------
+    simulation : the finished DEM run
+    frozen : its state at the freeze (:class:`coupling.pipeline.FrozenNetwork`)
+    dem_theta : (N,) the DEM's θ at the end of the window
+
+    Returns
+    -------
+    dict with ``held_particles`` (how many particles the heat model holds at imposed
+    temperatures: reservoirs inside the bed, which no continuum has), ``held_temperatures``
+    (their distinct temperatures [K]), ``heating`` (the reservoirs that heat: the punch and
+    the hot walls), ``boundary_particles`` (particles with a conducting row to one of them
+    in the frozen network), ``heated_beyond_boundary`` (the other particles with
+    θ_DEM > HEATED_ZONE at the end), ``heat_delivered`` (what those reservoirs gave the bed
+    over the window in the DEM [J]) and ``idle`` (the run's warnings of a scene with no
+    physics, :mod:`dem.run.guards`).
+    """
+    from coupling.boundary_field import part_rows
+    from coupling.metrics import HEATED_ZONE
+
+    state, conductance = frozen.scene, frozen.conductance
+    held = simulation.heat.held
+    held_mask = np.zeros(state.bodies.count, dtype=bool) if held is None else np.isfinite(held)
+    case = simulation.case
+    heating = ["punch"] if state.punch is not None else []
+    heating += [name for name in case.box.hot_walls if name not in case.box.adiabatic]
+    touching = np.zeros(state.bodies.count, dtype=bool)
+    for name in heating:
+        touching[state.candidates.candidate[part_rows(state, conductance, name)]] = True
+    outputs = simulation.heat_outputs
+    delivered = sum(
+        outputs[-1].get(f"reservoir_{name}", 0.0) - outputs[0].get(f"reservoir_{name}", 0.0)
+        for name in heating
+    )
+    if case.heat.radiation:  # what the reservoirs radiated into the bed (as punch_heat counts)
+        delivered += outputs[-1].get("radiated", 0.0) - outputs[0].get("radiated", 0.0)
+    beyond = (np.asarray(dem_theta) > HEATED_ZONE) & ~touching & ~held_mask
+    return {
+        "held_particles": int(held_mask.sum()),
+        "held_temperatures": sorted({float(t) for t in held[held_mask]}) if held_mask.any() else [],
+        "heating": heating,
+        "boundary_particles": int(touching.sum()),
+        "heated_beyond_boundary": int(beyond.sum()),
+        "heat_delivered": float(delivered),
+        "idle": list(getattr(simulation, "idle", [])),
+    }
 
 
 # ------------------------------------------------------------------ the continuum

@@ -53,7 +53,7 @@ import numpy as np
 
 from cases.loader import Case, parse_case
 from cases.schema import SECTIONS
-from coupling.compare import ComparisonResult
+from coupling.compare import ComparisonResult, scene_facts
 from coupling.homogenise import boundary_conductance, homogenise
 from coupling.metrics import centre_errors, fitted_order, units_table, write_metrics
 from coupling.pipeline import march, run_dem
@@ -267,6 +267,8 @@ def _lattice_run(case: Case, run_dir: RunDirectory | None) -> dict:
         "dimensionless_time": float(times[-1] * continuum["diffusivity"] / length**2),
     }
     metrics["boundaries"] = boundaries
+    # Held particles, or no heat beyond the hot wall's first column: nothing to compare.
+    metrics["scene"] = scene_facts(simulation, frozen, dem_theta[-1])
     metrics["parameters"] = {
         "mesh_size": float(along[1] - along[0]),
         "element_order": case.compare.element_order,

@@ -10,6 +10,21 @@ section and gives one of three outcomes:
 * ``"pass"`` — inside the range, every check within its tolerance;
 * ``"fail"`` — inside the range, a check beyond its tolerance (or not computable).
 
+Before any of these, a scene the continuum cannot be compared with at all (``metrics["scene"]``,
+:func:`coupling.compare.scene_facts`) gets ``"outside"`` with ``comparable`` false and the
+reason in ``not_compared`` and the summary — never a pass, whatever the checks say:
+
+* **held particles** (``heat.held_particles``, ``heat.held_region``): reservoirs inside the
+  bed at imposed temperatures, which the continuum has no counterpart for — "not compared:
+  held particles …";
+* **no physics**: the heating reservoirs (the punch, the hot walls) gave the bed no heat over
+  the window, or no heat reached beyond the particles touching them (θ_DEM ≤ HEATED_ZONE at
+  every other particle at the end: a field one grain deep), with the run's own warnings of a
+  punch that carries no force or delivers no heat (:mod:`dem.run.guards`) — "nothing could
+  be compared: …".
+
+The exit code follows ``"outside"`` (coupling/cli.py: 0, or with ``--strict`` EXIT_OUTSIDE).
+
 A punch case checks the heated zone's coarse-grained relative L2 of θ (``compare.relative_l2``)
 and the punch heat over the window (``compare.punch_heat``) — not the whole-domain mean |Δθ|,
 which a bed that stays cold in both models makes small. A lattice case (no regime: the whole
@@ -25,7 +40,9 @@ The result, ``metrics["verdict"]``::
      "regime": {"penetration_dem_diameters", "penetration_fem_diameters",
                 "penetration_estimate_diameters", "width_diameters", "width_over_penetration",
                 "heated_particles", "contact_biot", "thresholds": {...}, "inside", "reason"}
-               or None (lattice cases)}
+               or None (lattice cases),
+     "comparable": bool, "not_compared": the reason (None when comparable),
+     "meaning": what the outcome means, one sentence}
 """
 
 from __future__ import annotations
@@ -34,11 +51,11 @@ import dataclasses
 import tomllib
 
 from cases.loader import Case
-from cases.schema import CompareSpec
-from coupling.metrics import HEATED_THETA
+from cases.schema import CompareSpec, celsius
+from coupling.metrics import HEATED_THETA, HEATED_ZONE
 from coupling.regression import metric_value
 
-__all__ = ["OUTCOMES", "check_lines", "regime_line", "verdict"]
+__all__ = ["OUTCOMES", "check_lines", "not_compared", "outcome_meaning", "regime_line", "verdict"]
 
 OUTCOMES = ("pass", "fail", "outside")
 
@@ -187,6 +204,58 @@ def _meaning(inside: bool, case: Case) -> str:
             "range)")  # fmt: skip
 
 
+def not_compared(metrics: dict) -> str | None:
+    """Why nothing of this scene can be compared with a continuum (module docstring), as
+    the line the verdict gives; None when it can, or for metrics without ``scene`` (written
+    before the comparison recorded it)."""
+    facts = metrics.get("scene")
+    if not facts:
+        return None
+    held = int(facts.get("held_particles", 0))
+    if held:
+        temperatures = ", ".join(f"{celsius(t):.4g} °C" for t in facts.get("held_temperatures", []))
+        return (
+            f"not compared: held particles ({held} held at {temperatures}: "
+            "heat.held_particles, heat.held_region) are reservoirs inside the bed at imposed "
+            "temperatures, which the continuum has no counterpart for"
+        )
+    heating = " and ".join(facts.get("heating") or []) or "no reservoir"
+    reasons = []
+    delivered = facts.get("heat_delivered")
+    if delivered is None or not delivered > 0.0:
+        reasons.append(
+            f"the {heating} gave the bed no heat over the window "
+            f"({0.0 if delivered is None else delivered:.3g} J in the DEM)"
+        )
+    elif int(facts.get("heated_beyond_boundary", 0)) == 0:
+        reasons.append(
+            f"no heat reached beyond the {facts.get('boundary_particles', 0)} particles "
+            f"touching the {heating} (θ_DEM ≤ {HEATED_ZONE:g} at every other particle at the "
+            "end): a field one grain deep"
+        )
+    if not reasons:
+        return None
+    reasons += list(facts.get("idle") or [])  # the run's own warnings say why
+    return "nothing could be compared: " + "; ".join(reasons)
+
+
+def outcome_meaning(result: dict) -> str:
+    """What a verdict's outcome means, in one sentence (the console's and the report's
+    line under the verdict)."""
+    if result.get("comparable") is False:
+        return (
+            "the continuum has nothing to be compared with here; the checks decide nothing "
+            "and say nothing about the DEM"
+        )
+    return {
+        "pass": "",
+        "fail": "the continuum does not match the DEM within the case's tolerances "
+        "(docs/validation.md discusses where a continuum cannot follow the DEM)",
+        "outside": "the heated zone is too thin for any continuum to follow the DEM; the "
+        "outcome says nothing about the DEM (docs/validation.md)",
+    }.get(result.get("outcome"), "")
+
+
 def verdict(metrics: dict, case: Case) -> dict:
     """The outcome of a comparison from its metrics and its case (module docstring).
 
@@ -209,7 +278,15 @@ def verdict(metrics: dict, case: Case) -> dict:
         # alone then decide, and the summary says the regime is unknown.
         regime = _regime(metrics, case) if "regime" in metrics else None
     failed = [c for c in checks if not c["passed"]]
-    if regime is not None and not regime["inside"]:
+    reason = not_compared(metrics)
+    if reason is not None:
+        outcome = "outside"
+        head, _, why = reason.partition(": ")
+        summary = (
+            f"{head.upper()} — {why}; the {len(checks)} checks "
+            f"({'fail' if failed else 'pass'} as they stand) decide nothing here"
+        )
+    elif regime is not None and not regime["inside"]:
         outcome = "outside"
         state = "fail" if failed else "pass"
         summary = (
@@ -224,8 +301,11 @@ def verdict(metrics: dict, case: Case) -> dict:
         summary = "PASS — " + "; ".join(_short(c) for c in checks)
     if regime is None and "lattice" not in metrics:
         summary += " (the regime was not measured: metrics from before it was)"
-    return {"outcome": outcome, "summary": summary, "passed": outcome == "pass",
-            "checks": checks, "regime": regime}  # fmt: skip
+    result = {"outcome": outcome, "summary": summary, "passed": outcome == "pass",
+              "checks": checks, "regime": regime, "comparable": reason is None,
+              "not_compared": reason}  # fmt: skip
+    result["meaning"] = outcome_meaning(result)
+    return result
 
 
 def _short(check: dict) -> str:
@@ -260,6 +340,8 @@ def check_lines(result: dict) -> list[str]:
     """The checks as table rows for the console (what each is against and where from)."""
     outside = result["outcome"] == "outside"
     header = "result (decides nothing: outside the range)" if outside else "result"
+    if result.get("comparable") is False:
+        header = "result (decides nothing: not comparable)"
     lines = [f"  {'check':<40} {'value':>10} {'tolerance':>12}  {header}"]
     for check in result["checks"]:
         value = "n/a" if check["value"] is None else f"{check['value']:.3g}"

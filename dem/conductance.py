@@ -65,6 +65,7 @@ __all__ = [
     "contact_conductance",
     "effective_radius",
     "SemiInfiniteFit",
+    "fit_below_probe",
     "fit_semi_infinite",
     "gas_gap_conductance",
     "hertz_coefficient",
@@ -444,3 +445,98 @@ def fit_semi_infinite(
     offset = float(result.x[1] * scale) if fit_offset else 0.0
     rms = float(np.sqrt(np.mean(result.fun**2)))
     return SemiInfiniteFit(diffusivity=alpha, offset=offset, rms=rms, points=int(values.size))
+
+
+def _ramp_response(distance: float, elapsed: np.ndarray, diffusivity: float) -> np.ndarray:
+    """θ at ``distance`` below the surface of a semi-infinite solid whose surface θ rises
+    as t from t = 0 (unit rate), at ``elapsed`` times: 4 t i²erfc(x/(2√(αt))), 0 for t ≤ 0
+    (Carslaw & Jaeger 1959, §2.5, with i²erfc z = ((1 + 2z²) erfc z − 2z e^(−z²)/√π)/4)."""
+    from scipy.special import erfc
+
+    s = np.maximum(elapsed, 0.0)
+    out = np.zeros_like(s)
+    live = s > 0
+    z = distance / (2.0 * np.sqrt(diffusivity * s[live]))
+    integral = ((1.0 + 2.0 * z**2) * erfc(z) - 2.0 * z * np.exp(-(z**2)) / math.sqrt(math.pi)) / 4.0
+    out[live] = 4.0 * s[live] * integral
+    return out
+
+
+def fit_below_probe(
+    depth: np.ndarray,
+    time: np.ndarray,
+    theta: np.ndarray,
+    theta_min: float = 1e-3,
+) -> SemiInfiniteFit:
+    """Fit the diffusivity of the bed below its shallowest probe, that probe's measured
+    history as the surface temperature (the two-thermocouple method): no surface
+    resistance enters, whatever the heated face's contacts conduct.
+
+    The region below the shallowest probe (depth x₀) is a semi-infinite solid whose surface
+    θ₀(t) is measured; with θ₀ piecewise linear between the outputs (θ₀ = 0 at t = 0, the
+    step) Duhamel's superposition is exact:
+
+        θ(x, t) = Σ_k r_k [F(x − x₀, t − t_{k−1}) − F(x − x₀, t − t_k)],
+        r_k = (θ₀(t_k) − θ₀(t_{k−1}))/(t_k − t_{k−1}),   F(x, s) = 4 s i²erfc(x/(2√(α s)))
+
+    (Carslaw & Jaeger, Conduction of Heat in Solids, 2nd ed., 1959, §2.5 for the linear
+    rise, §2.14 for Duhamel's theorem). α is fitted by least squares on the deeper probes'
+    values at the times where one of them has θ ≥ ``theta_min``. ``offset`` of the result
+    is the shallowest probe's depth x₀ (the depth the fit starts from).
+
+    Parameters
+    ----------
+    depth : (n_probes,) depths below the heated face [m], at least two distinct
+    time : (n_times,) increasing times since the step [s]
+    theta : (n_times, n_probes) θ of each probe [-]
+
+    Raises
+    ------
+    ValueError
+        for shapes that disagree, fewer than two probes, or too few values to fit.
+    """
+    from scipy.optimize import least_squares
+
+    depth = np.asarray(depth, dtype=np.float64)
+    time = np.asarray(time, dtype=np.float64)
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.shape != (time.size, depth.size) or depth.size < 2:
+        raise ValueError(
+            f"theta has shape {theta.shape}, expected ({time.size}, {depth.size}) with at "
+            "least two probes"
+        )
+    if np.any(np.diff(time) <= 0):
+        raise ValueError("time must increase")
+    order = np.argsort(depth)
+    top, deeper = order[0], order[1:]
+    distance = depth[deeper] - depth[top]
+    if np.any(distance <= 0):
+        raise ValueError(f"the probes' depths {depth.tolist()} must differ")
+    keep = time > 0
+    knots = np.concatenate(([0.0], time[keep]))  # θ₀ = 0 at the step, t = 0
+    surface = np.concatenate(([0.0], theta[keep, top]))
+    rate = np.diff(surface) / np.diff(knots)
+    t, values = time[keep], theta[keep][:, deeper]
+    use = np.any(values >= theta_min, axis=1)
+    if np.count_nonzero(use) < 2:
+        raise ValueError("too few values of the deeper probes after the front arrived to fit")
+    t, values = t[use], values[use]
+    guess = float(distance.max() ** 2 / (4.0 * 0.4769**2 * t.mean()))
+
+    def model(alpha: float) -> np.ndarray:
+        out = np.empty_like(values)
+        for column, x in enumerate(distance):
+            start = _ramp_response(x, t[:, None] - knots[None, :-1], alpha)
+            stop = _ramp_response(x, t[:, None] - knots[None, 1:], alpha)
+            out[:, column] = (start - stop) @ rate
+        return out
+
+    def residual(parameters: np.ndarray) -> np.ndarray:
+        return (model(math.exp(parameters[0]) * guess) - values).ravel()
+
+    result = least_squares(residual, np.array([0.0]), bounds=([-20.0], [20.0]),
+                           xtol=1e-12, ftol=1e-12)  # fmt: skip
+    alpha = math.exp(result.x[0]) * guess
+    rms = float(np.sqrt(np.mean(result.fun**2)))
+    return SemiInfiniteFit(diffusivity=alpha, offset=float(depth[top]), rms=rms,
+                           points=int(values.size))  # fmt: skip
