@@ -2,7 +2,8 @@
 comparison layer; "When a verdict means something").
 
 * :func:`theta` — the temperature rise θ = (T − T_0)/(T_hot − T_0), T_hot the punch's (or a
-  lattice's hot wall's) temperature: the one definition every comparison uses.
+  lattice's hot wall's) temperature: the one definition every comparison uses, and the
+  particle VTUs of a heated run (defined in :mod:`dem.theta`, re-exported here).
 * Field errors at the particle centres (:func:`centre_errors`) and on the mesh, the DEM field
   coarse-grained there (:func:`nodal_errors`), each over the whole domain and over the
   **heated zone** — where θ > :data:`HEATED_ZONE` in either model — so that a bed that
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from dem.contacts import SPHERE_SPHERE
+from dem.theta import theta  # defined once, below the comparison layer (the run's VTUs use it)
 
 __all__ = [
     "HEATED_THETA",
@@ -46,11 +48,6 @@ HEATED_THETA = 0.1
 #: θ above which (in either model) a point belongs to the heated zone of the field metrics
 #: (issue 12: "where θ > 0.01 in either model").
 HEATED_ZONE = 0.01
-
-
-def theta(temperature, cold: float, hot: float):
-    """θ = (T − T_0)/(T_hot − T_0) [1] of temperatures [K] (a number or an array)."""
-    return (np.asarray(temperature, dtype=float) - cold) / (hot - cold)
 
 
 # ------------------------------------------------------------------------ field errors

@@ -151,7 +151,10 @@ def run_dem(case: Case, run_dir: RunDirectory | None = None) -> DemRun:
 class Marched:
     """Both models at the DEM's heat outputs.
 
-    ``times`` (n_times,) heating times from the freeze [s]; ``dem_theta``, ``fem_theta``
+    ``run_times`` (n_times,) the outputs' times on the run's clock [s] (heat.csv's, the
+    state files' and the PVDs': docs/state-format.md, One clock), ``heating_start`` the
+    first of them (the freeze) [s] and ``times`` (n_times,) the time since then [s] (a
+    derived axis, from the heat model's clock); ``dem_theta``, ``fem_theta``
     (n_times, N) θ at the particle centres (NaN where a centre is outside the mesh);
     ``fem_nodal``, ``dem_nodal`` (n_times, n_dofs) the FEM nodal θ and the DEM θ
     coarse-grained onto the nodes (None without a coarse-graining); ``fem_probes``
@@ -172,6 +175,8 @@ class Marched:
     fem_residual: list[float] = field(default_factory=list)
     fem_terms: list[dict] = field(default_factory=list)
     solver: object = None
+    run_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    heating_start: float = 0.0
 
 
 def march(
@@ -203,13 +208,16 @@ def march(
 
     The FEM takes the DEM's heat step and scheme (backward Euler, or Crank–Nicolson after the
     DEM's start-up steps of backward Euler) from the time of the first heat output (the
-    freeze) on the DEM's clock.
+    freeze) on the DEM heat model's clock (``heat_time`` of each output: the clock the
+    reservoir schedules are functions of; an output without it is on one clock with the
+    run), and records each output at the DEM's times on the run's clock (``run_times``).
     """
     from fem_reference import Probes, TransientSolver
 
     case = simulation.case
     outputs = simulation.heat_outputs
-    start = outputs[0]["time"]
+    heat_times = [row.get("heat_time", row["time"]) for row in outputs]
+    start = heat_times[0]
     crank_nicolson = case.heat.integrator == "crank_nicolson"
     startup = simulation.heat.stepper.parameters.startup_steps if crank_nicolson else 0
     solver = TransientSolver(problem, case.heat.dt, theta=0.5 if crank_nicolson else 1.0,
@@ -218,9 +226,8 @@ def march(
     probes = Probes(problem, probe_points, allow_outside=True) if probe_points is not None else None
     times, dem, fem, fem_nodal, dem_nodal, fem_probes = [], [], [], [], [], []
     result = Marched(np.zeros(0), np.zeros(0), np.zeros(0), None, None, None)
-    with Progress("FEM", outputs[-1]["time"] - start, "s") as progress:
-        for row in outputs:
-            target = row["time"]
+    with Progress("FEM", heat_times[-1] - start, "s") as progress:
+        for row, target in zip(outputs, heat_times, strict=True):
             while solver.time < target - 1e-9:
                 before = solver.time
                 solver.step()
@@ -241,6 +248,8 @@ def march(
             result.fem_residual.append(float(solver.ledger.residual))
             result.fem_terms.append({k: float(v) for k, v in solver.ledger.terms.items()})
     result.times = np.array(times)
+    result.run_times = np.array([float(row["time"]) for row in outputs])
+    result.heating_start = float(result.run_times[0])
     result.dem_theta, result.fem_theta = np.array(dem), np.array(fem)
     if coarse is not None:
         result.fem_nodal, result.dem_nodal = np.array(fem_nodal), np.array(dem_nodal)

@@ -259,11 +259,34 @@ def boundary_is_perfect(run: RunData, boundary: dict) -> bool:
     return coefficient * largest / contacts > _PERFECT_RATIO
 
 
+def heating_start(run: RunData) -> float:
+    """The run's time at which the heating window starts (the freeze) [s]: metrics.json's
+    ``heating_start``, else heat.csv's first time (the first heat output is the start of the
+    window; docs/state-format.md, One clock)."""
+    start = run.metrics.get("heating_start")
+    return float(start) if start is not None else float(run.heat["time"][0])
+
+
+def since_heating_start(run: RunData, time: float) -> float:
+    """A metrics.json time [s] as time since the heating started [s] (the derived axis):
+    a metrics.json with ``heating_start`` holds the run's clock, an older one the time since
+    the freeze already."""
+    return float(time) - heating_start(run) if "heating_start" in run.metrics else float(time)
+
+
+def run_times(run: RunData) -> list[float]:
+    """The run's time of each heat output [s]: heat.csv's ``time``, the clock of every file
+    of the run."""
+    return _floats(run.heat["time"])
+
+
 def heating_times(run: RunData) -> list[float]:
-    """Heating time of each output [s], counted from the freeze (the first output)."""
+    """Time since the heating started of each output [s] (the derived axis of the figures):
+    metrics.json's ``times``, else heat.csv's, less :func:`heating_start`."""
     if "times" in run.metrics:
-        return _floats(run.metrics["times"])
-    return [t - run.heat["time"][0] for t in run.heat["time"]]
+        return [since_heating_start(run, t) for t in _floats(run.metrics["times"])]
+    start = heating_start(run)
+    return [t - start for t in run.heat["time"]]
 
 
 def probe_theta(run: RunData):
@@ -419,7 +442,8 @@ def _figures(run: RunData, out: Path, timings: dict) -> list[Figure]:
     )  # fmt: skip
     probes = Figure(
         "probes", "θ at the probes",
-        f"θ = (T − T₀)/(T_hot − T₀) [1] against heating time [s] at the probe particles "
+        "θ = (T − T₀)/(T_hot − T₀) [1] against the time since heating start [s] (the run's "
+        f"time t less the window's start) at the probe particles "
         f"({where}): DEM solid, FEM dashed (the FEM sampled at the same centres). Symmetric "
         "log scale, linear within ±10⁻⁶, so that values below 0 (a scheme's undershoot) show."
         + ("" if fem is not None else " This run's metrics hold no FEM probe histories."),
@@ -466,7 +490,7 @@ def _figures(run: RunData, out: Path, timings: dict) -> list[Figure]:
         + (" Right: the heat flow out of the punch into the bed [W] in each model (the FEM's "
            "from the discrete reaction; none before its first step)." if punch else ""),
     )  # fmt: skip
-    metric_times = [row["time"] for row in run.metrics["per_time"]]
+    metric_times = [since_heating_start(run, row["time"]) for row in run.metrics["per_time"]]
     history.path = figures.metrics_history_figure(
         np.asarray(metric_times), series, np.asarray(times[: len(next(iter(flows.values()), []))]),
         flows, out / "metrics.png", punch=punch,

@@ -16,7 +16,9 @@ from coupling.report import (
     boundary_is_perfect,
     dem_ledger,
     fem_ledger,
+    heating_start,
     heating_times,
+    since_heating_start,
     unit_of,
 )
 
@@ -138,7 +140,11 @@ def _summary(run: RunData, result: dict) -> str:
         f"{case.get('particles', {}).get('count', '?')} particles, seed "
         f"{case['case'].get('seed', '?')}): {_e(case['case'].get('description', ''))}. The DEM "
         f"and its continuum FEM reference were compared over {times[-1]:.4g} s of heating "
-        f"from the freeze of the mechanics, at {len(times)} outputs.",
+        f"from the freeze of the mechanics, at {len(times)} outputs: the heating window runs "
+        f"from t = {heating_start(run):.6g} s to {heating_start(run) + times[-1]:.6g} s of the "
+        "run's clock, the time of every file of the run (heat.csv, steps.csv, the state files, "
+        "the ParaView series); the figures' and tables' <i>time since heating start</i> is t "
+        "less the window's start.",
         f"At the end, θ = (T − T₀)/(T_hot − T₀) [1], T_hot {run.hot_name}'s "
         f"{celsius(run.hot):.4g} °C, at the {metrics.get('particles_compared', '?')} particle "
         f"centres differs by relative L2 {_number(final.get('relative_l2'), 3)}, relative L∞ "
@@ -207,13 +213,15 @@ def _metrics_html(run: RunData, result: dict) -> str:
                 "meaning"], rows),
     ]  # fmt: skip
     cg = {row["time"]: row for row in metrics.get("coarse_grained", {}).get("per_time", [])}
-    header = ["heating time [s]", "rel. L2 (centres) [1]", "rel. L∞ (centres) [1]",
-              "mean |Δθ| (centres) [1]"]  # fmt: skip
+    header = ["time t [s]", "time since heating start [s]", "rel. L2 (centres) [1]",
+              "rel. L∞ (centres) [1]", "mean |Δθ| (centres) [1]"]  # fmt: skip
     if cg:
         header += ["rel. L2 (mesh) [1]", "rel. L∞ (mesh) [1]", "mean |Δθ| (mesh) [1]"]
-    rows = []
+    rows, start = [], heating_start(run)
     for row in metrics["per_time"]:
-        line = [row.get("time"), row.get("relative_l2"), row.get("relative_linf"),
+        since = since_heating_start(run, row.get("time"))
+        line = [start + since if "heating_start" not in metrics else row.get("time"), since,
+                row.get("relative_l2"), row.get("relative_linf"),
                 row.get("mean_absolute")]  # fmt: skip
         if cg:
             other = cg.get(row.get("time"), {})

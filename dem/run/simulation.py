@@ -51,6 +51,7 @@ from dem.run.phases import PhaseSummary, RunProgress, stage_plan
 from dem.run.writers import HeatOutputs, open_writers
 from dem.rundir import RunDirectory
 from dem.scene import Scene
+from dem.theta import theta_scale
 
 __all__ = ["Simulation"]
 
@@ -118,6 +119,7 @@ class Simulation:
         self.steps_log, self.heat_log, self.frames = open_writers(
             run_dir, case.output.vtu, mechanics.dt, fresh=_checkpoint is None,
             state_every=case.output.state_every,
+            theta_scale=theta_scale(case) if case.heat.enabled else None,
         )  # fmt: skip
         self.heat = HeatModel(case, scene, self._info) if case.heat.enabled else None
         self.forces = ForceAverage(case.heat.freeze_average_steps)
@@ -266,7 +268,7 @@ class Simulation:
             self._punching()
         if self.stage == "heating":
             self._heating_stage()
-        self.frames.write(self.scene, self._contact_data)
+        self._frame()
         self.progress.stage = "done"
         if self.run_dir is not None:
             self.write_checkpoint()
@@ -277,7 +279,7 @@ class Simulation:
 
     def _start(self) -> None:
         self.messages.stages(self.case, self.scene, self._plan(), self.heat)
-        self.frames.write(self.scene, self._contact_data)
+        self._frame()
         self._enter("deposition", checkpoint=True)
 
     def _deposition(self) -> None:
@@ -287,7 +289,7 @@ class Simulation:
                 summary = self.advance("deposition", drive_punch=False, limit=run.deposition_time)
             self._report_packing(summary)
             if not summary.at_rest:
-                self.frames.write(self.scene, self._contact_data)
+                self._frame()
                 raise RunError(
                     f"deposition: the bed is not at rest after run.deposition_time = "
                     f"{run.deposition_time} s (kinetic energy "
@@ -416,7 +418,7 @@ class Simulation:
                 if heat:
                     self._heat_step(parameters.dt, normal_force)
             if self.scene.step % self.case.output.every == 0:
-                self.frames.write(self.scene, self._contact_data)
+                self._frame()
             self._widen_skin(report)
             self._notify("on_step", report, name)
             calm, specific_energy = guards.is_calm(
@@ -445,7 +447,7 @@ class Simulation:
         if self.last_report is not None:
             summary.contacts = self.last_report.contacts
             summary.punch_force = self.last_report.punch_force
-        self.frames.write(self.scene, self._contact_data)
+        self._frame()
         self.messages.phase_done(summary)
         return summary
 
@@ -546,7 +548,7 @@ class Simulation:
     def start_heat_outputs(self) -> None:
         """Start the heating's outputs (heat.csv, :attr:`heat_outputs`, state and VTU
         frames): one now, then every ``heat.output_interval`` of heat time."""
-        self.outputs.start(self.heat.stepper.time)
+        self.outputs.start(self.heat.stepper.time, self.scene.time)
         self.heat_log.open(self.heat.columns())
         self._heat_output()
 
@@ -557,11 +559,18 @@ class Simulation:
             raise RunError(
                 f"heat: {problem} at t = {self.heat.stepper.time:.4g} s; the state is {where}"
             )
+        # heat.csv on the run's clock (docs/state-format.md, One clock); the heat model's
+        # own clock, which the reservoir schedules follow, kept beside it in memory.
         row = self.heat.row()
+        heat_time, row["time"] = row["time"], self.scene.time
         self.heat_log.write(row)
-        entry = self.outputs.add(row, self.scene.bodies.temperature)
-        self.frames.write(self.scene, self._contact_data, heat_output=True)
+        entry = self.outputs.add(row, self.scene.bodies.temperature, heat_time)
+        self._frame(heat_output=True)
         self._notify("on_heat_output", entry)
+
+    def _frame(self, heat_output: bool = False) -> None:
+        """A state file and a VTU frame of the scene now (:meth:`FrameWriter.write`)."""
+        self.frames.write(self.scene, self._contact_data, heat_output, self.outputs.heating_start)
 
     def _contact_data(self) -> dict[str, np.ndarray] | None:
         return self.heat.contact_data() if self.heat is not None else None

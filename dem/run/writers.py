@@ -29,6 +29,7 @@ from dem.nscd import StepReport
 from dem.run.guards import kinetic_energy
 from dem.rundir import RunDirectory
 from dem.scene import Scene
+from dem.theta import theta
 
 __all__ = ["LOG_COLUMNS", "CsvWriter", "FrameWriter", "HeatOutputs", "StepWriter", "open_writers"]
 
@@ -135,14 +136,23 @@ class FrameWriter:
     state_every : heat outputs between two heat-output frames (``output.state_every``): the
         frame of output k is written when k is a multiple of it (0: none); the heat.csv row
         of every output is written whatever this is
+    theta_scale : (T_0, T_hot) [K] of a heated run (:func:`dem.theta.theta_scale`): its
+        particle VTUs then carry the point field ``theta`` = (T − T_0)/(T_hot − T_0) [1];
+        None writes none
     """
 
     def __init__(
-        self, run_dir: RunDirectory | None, vtu: bool, dt: float, state_every: int = 1
+        self,
+        run_dir: RunDirectory | None,
+        vtu: bool,
+        dt: float,
+        state_every: int = 1,
+        theta_scale: tuple[float, float] | None = None,
     ) -> None:
         self.run_dir = run_dir
         self.dt = dt
         self.state_every = state_every
+        self.theta_scale = theta_scale
         self.vtk = VtkSeriesWriter(run_dir.vtk_dir) if run_dir is not None and vtu else None
         #: Heat-output state files written so far.
         self.heat_frames = 0
@@ -152,9 +162,12 @@ class FrameWriter:
         scene: Scene,
         contact_data: Callable[[], Mapping[str, np.ndarray] | None] | None = None,
         heat_output: bool = False,
+        heating_start: float | None = None,
     ) -> None:
         """A state file of ``scene`` and, unless one was written at this time already, a VTU
-        frame (``contact_data()``: per-candidate arrays to draw, asked only then)."""
+        frame (``contact_data()``: per-candidate arrays to draw, asked only then).
+        ``heating_start``: the run's time the heating window started at [s], once it has,
+        written as the state file's ``/extra/heating_start`` (docs/state-format.md)."""
         if self.run_dir is None:
             return
         if heat_output:
@@ -165,11 +178,15 @@ class FrameWriter:
             path = self.run_dir.path / "state" / f"heat_{index:04d}.h5"
         else:
             path = self.run_dir.state_path(scene.step)
-        write_state(path, scene)
+        extra = None if heating_start is None else {"heating_start": float(heating_start)}
+        write_state(path, scene, extra)
         vtk = self.vtk
         if vtk is not None and (not vtk.frames or vtk.frames[-1] != scene.time):
             data = contact_data() if contact_data is not None else None
-            vtk.write(scene, self.dt, contact_data=data)
+            points = None
+            if self.theta_scale is not None:
+                points = {"theta": theta(scene.bodies.temperature, *self.theta_scale)}
+            vtk.write(scene, self.dt, point_data=points, contact_data=data)
 
     def write_last_good(self, scene: Scene) -> str:
         """Write ``scene`` as ``state/last_good.h5`` (the state before a failed step);
@@ -228,22 +245,35 @@ class FrameWriter:
 
 
 def open_writers(
-    run_dir: RunDirectory | None, vtu: bool, dt: float, fresh: bool = True, state_every: int = 1
+    run_dir: RunDirectory | None,
+    vtu: bool,
+    dt: float,
+    fresh: bool = True,
+    state_every: int = 1,
+    theta_scale: tuple[float, float] | None = None,
 ) -> tuple[StepWriter, CsvWriter, FrameWriter]:
     """The writers of a run in ``run_dir`` (None: writing nothing): steps.csv — started with
     its header when ``fresh``, else left to a checkpoint's restore —, heat.csv (opened when
     the heating starts) and the frames (``vtu``: with VTU; ``dt``: the mechanical step [s];
-    ``state_every``: see :class:`FrameWriter`)."""
+    ``state_every``, ``theta_scale``: see :class:`FrameWriter`)."""
     path = run_dir.path if run_dir is not None else None
     steps = StepWriter(path / "steps.csv" if path is not None else None)
     if fresh:
         steps.open(LOG_COLUMNS)
     heat = CsvWriter(path / "heat.csv" if path is not None else None)
-    return steps, heat, FrameWriter(run_dir, vtu, dt, state_every)
+    return steps, heat, FrameWriter(run_dir, vtu, dt, state_every, theta_scale)
 
 
 class HeatOutputs:
     """The heating's outputs kept in memory, and their clock.
+
+    Two clocks meet here. The run's clock (``scene.time``) is the one every file of a run
+    is written on (heat.csv's ``time``, steps.csv, the state files, the PVDs,
+    docs/state-format.md "One clock"). The heat model's own clock
+    (``HeatModel.stepper.time``) starts at 0 with the first heated step and is what the
+    reservoir schedules (``punch.temperature_ramp``) are functions of; it decides when an
+    output is due and is kept beside each row as ``heat_time``, so that a continuum
+    marching the same schedules can follow it (:func:`coupling.pipeline.march`).
 
     Parameters
     ----------
@@ -253,28 +283,38 @@ class HeatOutputs:
     ----------
     started : whether the outputs have started (with the heating)
     next : heat time of the next output [s]
-    rows : one entry per output: the heat.csv row, and ``"temperature"`` (N,) [K]
+    heating_start : the run's time at the first output, where the heating window starts
+        [s] (None before it)
+    rows : one entry per output: the heat.csv row (``time`` on the run's clock [s]), the
+        heat model's clock ``heat_time`` [s] and ``"temperature"`` (N,) [K]
     """
 
     def __init__(self, interval: float) -> None:
         self.interval = interval
         self.started = False
         self.next = 0.0
+        self.heating_start: float | None = None
         self.rows: list[dict] = []
 
-    def start(self, time: float) -> None:
-        """The first output is due at heat time ``time`` [s]."""
+    def start(self, time: float, run_time: float | None = None) -> None:
+        """The first output is due at heat time ``time`` [s], the run's time ``run_time``
+        [s] (the start of the heating window; default ``time``)."""
         self.started = True
         self.next = time
+        self.heating_start = float(time if run_time is None else run_time)
 
     def due(self, time: float) -> bool:
         """Whether an output is due at heat time ``time`` [s]."""
         return self.started and time >= self.next - 1e-9
 
-    def add(self, row: Mapping[str, float], temperature: np.ndarray) -> dict:
-        """Keep the output ``row`` with a copy of ``temperature`` [K]; returns the entry."""
+    def add(
+        self, row: Mapping[str, float], temperature: np.ndarray, heat_time: float | None = None
+    ) -> dict:
+        """Keep the output ``row`` with the heat clock's ``heat_time`` [s] (default the
+        row's ``time``) and a copy of ``temperature`` [K]; returns the entry."""
         self.next += self.interval
-        entry = {**row, "temperature": temperature.copy()}
+        heat_time = row["time"] if heat_time is None else heat_time
+        entry = {**row, "heat_time": heat_time, "temperature": temperature.copy()}
         self.rows.append(entry)
         return entry
 
@@ -282,6 +322,7 @@ class HeatOutputs:
         return {
             "started": self.started,
             "next": self.next,
+            "heating_start": self.heating_start,
             "rows": [{k: v for k, v in row.items() if k != "temperature"} for row in self.rows],
             "temperature": np.stack([row["temperature"] for row in self.rows])
             if self.rows
@@ -291,6 +332,7 @@ class HeatOutputs:
     def restore(self, state: dict) -> None:
         self.started = bool(state["started"])
         self.next = float(state["next"])
+        self.heating_start = state.get("heating_start")  # None: a checkpoint before it
         temperature = state["temperature"]
         self.rows = [
             {**row, "temperature": np.array(temperature[k])} for k, row in enumerate(state["rows"])
