@@ -18,12 +18,14 @@ Conventions (dem/contacts.py): the normal points from the antagonist to the cand
 the gap is the signed surface distance along it (negative for overlap), the contact
 point is ``x_i − n (R_i + gap/2)``. The punch follows dem/obstacles.py: a sphere centre
 inside it gets the nearest face's outward normal and a negative gap.
+
+The compiled kernels are in ``dem/_kernels/detection.py``; the bodies, walls and punch are
+turned into their arrays and validated by :mod:`dem.detection_inputs`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -31,10 +33,26 @@ import numpy as np
 from dem._kernels import detection as kernels
 from dem.bodies import Bodies
 from dem.contacts import CandidateTable
+from dem.detection_inputs import (
+    MAX_WALLS,
+    Obstacles,
+    bodies_arrays,
+    check_finite_positions,
+    check_radius,
+    non_negative,
+    obstacle_arrays,
+    obstacles_record,
+)
 from dem.errors import InputError
-from dem.obstacles import PUNCH_BOX, PUNCH_CYLINDER, Punch, Walls
+from dem.obstacles import Punch, Walls
 
-__all__ = ["Detector"]
+__all__ = [
+    "MAX_CELLS_PER_PARTICLE",
+    "MAX_WALLS",
+    "SERIAL_REBUILD_PARTICLES",
+    "SERIAL_REFRESH_ROWS",
+    "Detector",
+]
 
 #: Cells per particle at most: a box huge compared with the packing gets larger cells
 #: instead of more of them, so the grid's memory stays O(N).
@@ -55,26 +73,6 @@ SERIAL_REBUILD_PARTICLES = 20_000
 #: Headroom added when the per-particle capacity grows, so a packing that slowly gains
 #: neighbours does not regrow at every rebuild.
 _GROWTH = 1.25
-#: Walls are tracked as bits of one int64 per particle.
-MAX_WALLS = 63
-
-
-class _Obstacles(NamedTuple):
-    """Walls and punch as the kernels take them, with byte keys that detect any change."""
-
-    wall_normal: np.ndarray  # (n_walls, dim), unit, inward
-    wall_offset: np.ndarray  # (n_walls,) [m]
-    punch_shape: int  # PUNCH_BOX, PUNCH_CYLINDER or kernels.NO_PUNCH
-    punch_centre: np.ndarray  # (dim,) [m]
-    punch_half: np.ndarray  # (dim,) [m]
-    walls_key: tuple
-    punch_key: tuple
-
-    def kernel_arguments(self) -> tuple:
-        return (
-            self.wall_normal, self.wall_offset, self.punch_shape, self.punch_centre,
-            self.punch_half,
-        )  # fmt: skip
 
 
 class Detector:
@@ -150,11 +148,11 @@ class Detector:
             raise InputError("detector.box", box.tolist(), f"must be {dim} finite extents > 0 [m]")
         self.dim = dim
         self.box = box
-        self.alert_distance = _non_negative("detector.alert_distance", alert_distance)
-        self.skin = _non_negative("detector.skin", skin)
+        self.alert_distance = non_negative("detector.alert_distance", alert_distance)
+        self.skin = non_negative("detector.skin", skin)
         self.max_radius = None
         if max_radius is not None:
-            self.max_radius = _non_negative("detector.max_radius", max_radius)
+            self.max_radius = non_negative("detector.max_radius", max_radius)
             if self.max_radius == 0.0:
                 raise InputError("detector.max_radius", max_radius, "must be > 0 [m]")
         if int(capacity_per_particle) < 1:
@@ -199,7 +197,7 @@ class Detector:
     def widen(self, skin: float) -> None:
         """Raise the skin to ``skin`` [m] (never lower it) and make the next update rebuild
         (which restores the full coverage, alert_distance + skin)."""
-        self.skin = max(self.skin, _non_negative("detector.skin", skin))
+        self.skin = max(self.skin, non_negative("detector.skin", skin))
         self.invalidate()
 
     @property
@@ -249,7 +247,7 @@ class Detector:
             particle), radii that are not > 0 or exceed ``max_radius``, walls whose
             normals are not unit, an invalid punch, or an unsorted ``table``.
         """
-        position, radius = self._bodies_arrays(bodies)
+        position, radius = bodies_arrays(self.dim, bodies)
         obstacles = self._obstacles(walls, punch)
         previous = self._table if table is None else table
         reason = self._rebuild_reason(position, radius, obstacles, previous)
@@ -271,9 +269,9 @@ class Detector:
         table: CandidateTable | None = None,
     ) -> CandidateTable:
         """Rebuild the table now, whatever moved; same parameters and result as :meth:`update`."""
-        position, radius = self._bodies_arrays(bodies)
+        position, radius = bodies_arrays(self.dim, bodies)
         obstacles = self._obstacles(walls, punch)
-        _check_finite_positions(position)
+        check_finite_positions(position)
         self.last_rebuild_moved = math.inf
         previous = self._table if table is None else table
         return self._rebuild(position, radius, obstacles, previous, "forced")
@@ -331,7 +329,7 @@ class Detector:
         self._reference_radius = np.ascontiguousarray(
             state["reference_radius"], dtype=np.float64
         ).copy()
-        self._reference_obstacles = _obstacles_record(
+        self._reference_obstacles = obstacles_record(
             np.ascontiguousarray(state["wall_normal"], dtype=np.float64).reshape(-1, self.dim),
             np.ascontiguousarray(state["wall_offset"], dtype=np.float64),
             int(state["punch_shape"]),
@@ -341,108 +339,23 @@ class Detector:
         )
         self.moved = float(state["moved"])
         if "skin" in state:  # states saved before the skin could widen lack it
-            self.skin = _non_negative("state.skin", float(state["skin"]))
+            self.skin = non_negative("state.skin", float(state["skin"]))
         self._has_reference = True
         self._table = table
 
     # ------------------------------------------------------------------ validation
 
-    def _bodies_arrays(self, bodies: Bodies) -> tuple[np.ndarray, np.ndarray]:
-        position = np.ascontiguousarray(bodies.position, dtype=np.float64)
-        radius = np.ascontiguousarray(bodies.radius, dtype=np.float64)
-        if position.ndim != 2 or position.shape[1] != self.dim:
-            raise InputError("bodies.position", position.shape, f"must have shape (N, {self.dim})")
-        if radius.shape != (position.shape[0],):
-            raise InputError(
-                "bodies.radius", radius.shape, f"must have shape ({position.shape[0]},)"
-            )
-        return position, radius
-
-    def _obstacles(self, walls: Walls | None, punch: Punch | None) -> _Obstacles:
-        """Walls and punch as flat arrays, validated unless unchanged since the last rebuild."""
-        reference = self._reference_obstacles
-        if walls is None:
-            wall_normal, wall_offset = reference.wall_normal[:0], reference.wall_offset[:0]
-        else:
-            wall_normal = np.ascontiguousarray(walls.normal, dtype=np.float64)
-            wall_offset = np.ascontiguousarray(walls.offset, dtype=np.float64)
-        if punch is None:
-            punch_shape, punch_centre, punch_half = kernels.NO_PUNCH, self._no_punch, self._no_punch
-        else:
-            punch_shape = punch.shape
-            punch_centre = np.ascontiguousarray(punch.centre, dtype=np.float64)
-            punch_half = np.ascontiguousarray(punch.half, dtype=np.float64)
-            # Plain Python on dim numbers: cheaper than numpy calls at every step.
-            if punch_centre.shape != (self.dim,) or not all(
-                map(math.isfinite, punch_centre.tolist())
-            ):
-                raise InputError(
-                    "punch.centre",
-                    punch_centre.tolist(),
-                    f"must be {self.dim} finite coordinates [m]",
-                )
-        obstacles = _obstacles_record(
-            wall_normal, wall_offset, punch_shape, punch_centre, punch_half
-        )
-        if obstacles.walls_key != reference.walls_key:
-            self._check_walls(wall_normal, wall_offset)
-        if obstacles.punch_key != reference.punch_key and punch_shape != kernels.NO_PUNCH:
-            self._check_punch(punch_shape, punch_half)
-        return obstacles
-
-    def _check_walls(self, normal: np.ndarray, offset: np.ndarray) -> None:
-        if offset.ndim != 1:
-            raise InputError("walls.offset", offset.shape, "must have shape (n_walls,)")
-        n_walls = offset.shape[0]
-        if normal.shape != (n_walls, self.dim):
-            raise InputError(
-                "walls.normal", normal.shape, f"must have shape ({n_walls}, {self.dim})"
-            )
-        if n_walls > MAX_WALLS:
-            raise InputError("walls.count", n_walls, f"at most {MAX_WALLS} walls")
-        length = np.sqrt(np.sum(normal * normal, axis=1))
-        # Unit to 1e-9: looser would bias every wall gap; tighter rejects rounded input.
-        bad = np.flatnonzero(~(np.isfinite(offset) & (np.abs(length - 1.0) <= 1e-9)))
-        if bad.size:
-            k = int(bad[0])
-            raise InputError(
-                f"walls.normal[{k}]", normal[k].tolist(), "must be a finite unit vector"
-            )
-
-    def _check_punch(self, shape: int, half: np.ndarray) -> None:
-        if shape not in (PUNCH_BOX, PUNCH_CYLINDER):
-            raise InputError("punch.shape", shape, "must be PUNCH_BOX or PUNCH_CYLINDER")
-        if shape == PUNCH_CYLINDER and self.dim != 3:
-            raise InputError("punch.shape", shape, "a cylinder punch exists in 3D only")
-        if half.shape != (self.dim,) or not all(
-            math.isfinite(h) and h > 0.0 for h in half.tolist()
-        ):
-            raise InputError(
-                "punch.half", half.tolist(), f"must be {self.dim} finite half extents > 0 [m]"
-            )
-
-    def _check_radius(self, radius: np.ndarray) -> float:
-        bad = np.flatnonzero(~(np.isfinite(radius) & (radius > 0.0)))
-        if bad.size:
-            raise InputError(
-                f"bodies.radius[{bad[0]}]", float(radius[bad[0]]), "must be finite and > 0 [m]"
-            )
-        largest = float(radius.max()) if radius.size else 0.0
-        if self.max_radius is None:
-            return largest
-        if largest > self.max_radius:
-            k = int(np.argmax(radius))
-            raise InputError(
-                f"bodies.radius[{k}]", largest, f"exceeds detector.max_radius = {self.max_radius} m"
-            )
-        return self.max_radius
+    def _obstacles(self, walls: Walls | None, punch: Punch | None) -> Obstacles:
+        """Walls and punch as flat arrays, validated unless unchanged since the last
+        rebuild (:func:`dem.detection_inputs.obstacle_arrays`)."""
+        return obstacle_arrays(self.dim, walls, punch, self._reference_obstacles, self._no_punch)
 
     # ------------------------------------------------------------------ internals
 
     def _forget_references(self) -> None:
         self._reference_position = np.zeros((0, self.dim))
         self._reference_radius = np.zeros(0)
-        self._reference_obstacles = _obstacles_record(
+        self._reference_obstacles = obstacles_record(
             np.zeros((0, self.dim)), np.zeros(0), kernels.NO_PUNCH, self._no_punch, self._no_punch
         )
         self._has_reference = False
@@ -458,20 +371,20 @@ class Detector:
         self._offset = np.zeros(3 * n + 1, dtype=np.int64)
         self._has_reference = False
 
-    def _rebuild_reason(self, position, radius, obstacles: _Obstacles, previous) -> str:
+    def _rebuild_reason(self, position, radius, obstacles: Obstacles, previous) -> str:
         """Why the table must be rebuilt now, or "" when a refresh suffices."""
         n = position.shape[0]
         if previous is None:
-            _check_finite_positions(position)
+            check_finite_positions(position)
             return "first"
         if not self._has_reference:
-            _check_finite_positions(position)
+            check_finite_positions(position)
             return "invalidated" if previous is self._table else "table"
         if previous is not self._table:
-            _check_finite_positions(position)
+            check_finite_positions(position)
             return "table"
         if n != self._reference_position.shape[0]:
-            _check_finite_positions(position)
+            check_finite_positions(position)
             return "count"
         worst, first_non_finite, radius_changed = kernels.displacement_since(
             position, self._reference_position, radius, self._reference_radius
@@ -525,7 +438,7 @@ class Detector:
         return padded_shape, padded_width
 
     def _rebuild(
-        self, position, radius, obstacles: _Obstacles, previous, reason: str
+        self, position, radius, obstacles: Obstacles, previous, reason: str
     ) -> CandidateTable:
         if position.shape[0] >= SERIAL_REBUILD_PARTICLES:
             return self._rebuild_table(position, radius, obstacles, previous, reason)
@@ -537,10 +450,10 @@ class Detector:
             numba.set_num_threads(threads)
 
     def _rebuild_table(
-        self, position, radius, obstacles: _Obstacles, previous, reason: str
+        self, position, radius, obstacles: Obstacles, previous, reason: str
     ) -> CandidateTable:
         n = position.shape[0]
-        largest_radius = self._check_radius(radius)
+        largest_radius = check_radius(radius, self.max_radius)
         if self._cell_of.shape[0] != n:
             self._allocate_particles(n)
         cell_shape, cell_width = self._grid(n, largest_radius)
@@ -589,7 +502,7 @@ class Detector:
         self._carry(previous, table)
         self._reference_position = position.copy()
         self._reference_radius = radius.copy()
-        self._reference_obstacles = _obstacles_record(*obstacles.kernel_arguments(), copy=True)
+        self._reference_obstacles = obstacles_record(*obstacles.kernel_arguments(), copy=True)
         self._has_reference = True
         self._table = table
         self.moved = 0.0
@@ -629,32 +542,3 @@ def _refresh(*arguments) -> None:
         kernels.refresh_candidates_serial(*arguments)
     else:
         kernels.refresh_candidates(*arguments)
-
-
-def _non_negative(field: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0.0):
-        raise InputError(field, value, "must be finite and ≥ 0 [m]")
-    return value
-
-
-def _obstacles_record(
-    wall_normal, wall_offset, punch_shape, punch_centre, punch_half, copy=False
-) -> _Obstacles:
-    if copy:
-        wall_normal, wall_offset = wall_normal.copy(), wall_offset.copy()
-        punch_centre, punch_half = punch_centre.copy(), punch_half.copy()
-    # Exact bytes (and shapes) of the geometry: a cheap, bitwise change detector.
-    walls_key = (wall_normal.shape, wall_normal.tobytes(), wall_offset.shape, wall_offset.tobytes())
-    punch_key = (int(punch_shape), punch_half.shape, punch_half.tobytes())
-    return _Obstacles(
-        wall_normal, wall_offset, int(punch_shape), punch_centre, punch_half, walls_key, punch_key
-    )
-
-
-def _check_finite_positions(position: np.ndarray) -> None:
-    bad = np.flatnonzero(~np.all(np.isfinite(position), axis=1))
-    if bad.size:
-        raise InputError(
-            f"bodies.position[{bad[0]}]", position[bad[0]].tolist(), "must be finite [m]"
-        )

@@ -573,3 +573,20 @@ def test_translating_the_scene_keeps_the_table(seed, dim, n, shift):
     np.testing.assert_allclose(other.gap, table.gap, rtol=RTOL, atol=RTOL * scale)
     np.testing.assert_allclose(other.normal, table.normal, rtol=RTOL, atol=RTOL)
     np.testing.assert_allclose(other.point - shift, table.point, rtol=RTOL, atol=RTOL * scale)
+
+
+def test_the_detection_split_keeps_its_names_and_its_size():
+    # Issue 13: dem/detection.py (660 lines) split: the validation of the detector's
+    # inputs moved to dem.detection_inputs; the names others read stay in dem.detection.
+    import inspect
+
+    import dem.detection as detection
+    import dem.detection_inputs as inputs
+
+    assert detection.MAX_WALLS is inputs.MAX_WALLS == 63
+    for name in ("Detector", "MAX_CELLS_PER_PARTICLE", "SERIAL_REBUILD_PARTICLES",
+                 "SERIAL_REFRESH_ROWS"):  # fmt: skip
+        assert name in detection.__all__ and hasattr(detection, name)
+    for module in (detection, inputs):
+        assert module.__doc__ and all(hasattr(module, name) for name in module.__all__)
+        assert len(inspect.getsource(module).splitlines()) < 600, module.__name__
