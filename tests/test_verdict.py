@@ -24,7 +24,7 @@ from coupling.metrics import (
     write_metrics,
 )
 from coupling.regression import BaselineCheck
-from coupling.verdict import verdict
+from coupling.verdict import check_lines, verdict
 
 FLAGSHIP = CASES_DIR / "punch_2d.toml"
 
@@ -188,6 +188,65 @@ def test_lattice_checks_are_orders_from_below_and_differences_from_above():
     assert bad["outcome"] == "fail" and "fitted order, max |Δθ| 1.2 not ≥ 1.7" in bad["summary"]
     metrics["lattice"]["order"]["max_absolute"] = None  # one level only: no order to check
     assert verdict(metrics, case)["outcome"] == "fail"
+
+
+def scene(**given) -> dict:
+    """metrics["scene"] of a scene where heat reached the bed (coupling.compare.scene_facts)."""
+    facts = {"held_particles": 0, "held_temperatures": [], "heating": ["punch"],
+             "boundary_particles": 10, "heated_beyond_boundary": 150, "heat_delivered": 80.0,
+             "idle": []}  # fmt: skip
+    return facts | given
+
+
+def test_held_particles_and_scenes_without_physics_are_not_compared(case):
+    metrics = punch_metrics()  # every check passes, inside the range
+    assert verdict(metrics, case)["comparable"] and verdict(metrics, case)["not_compared"] is None
+    metrics["scene"] = scene()
+    assert verdict(metrics, case)["outcome"] == "pass"  # heat went in: comparable
+    # Held particles: never a pass, whatever the checks say; the reason names them.
+    metrics["scene"] = scene(held_particles=3, held_temperatures=[373.15, 573.15])
+    held = verdict(metrics, case)
+    assert held["outcome"] == "outside" and not held["passed"] and held["comparable"] is False
+    assert held["not_compared"] == (
+        "not compared: held particles (3 held at 100 °C, 300 °C: heat.held_particles, "
+        "heat.held_region) are reservoirs inside the bed at imposed temperatures, which the "
+        "continuum has no counterpart for"
+    )
+    assert held["summary"].startswith("NOT COMPARED — held particles (3 held")
+    assert "checks (pass as they stand) decide nothing" in held["summary"]
+    assert "nothing to be compared" in held["meaning"]
+    assert exit_code(held["outcome"], strict=True) == EXIT_OUTSIDE
+    assert "decides nothing: not comparable" in check_lines(held)[0]
+    # No heat in, with the run's own warning as the why.
+    warning = "heating: the punch delivered no heat (0 J over the heating)"
+    metrics["scene"] = scene(heat_delivered=0.0, heated_beyond_boundary=0, idle=[warning])
+    empty = verdict(metrics, case)
+    assert empty["outcome"] == "outside" and empty["comparable"] is False
+    assert empty["not_compared"] == (
+        "nothing could be compared: the punch gave the bed no heat over the window (0 J in "
+        f"the DEM); {warning}"
+    )
+    assert empty["summary"].startswith("NOTHING COULD BE COMPARED — the punch gave")
+    # Heat in, but none beyond the grains touching the punch: a field one grain deep.
+    metrics["scene"] = scene(heated_beyond_boundary=0, boundary_particles=7)
+    thin = verdict(metrics, case)
+    assert (
+        thin["outcome"] == "outside"
+        and "beyond the 7 particles touching the punch" in (thin["not_compared"])
+    )
+    # One particle heated beyond them is something to compare (the regime then decides).
+    metrics["scene"] = scene(heated_beyond_boundary=1)
+    assert verdict(metrics, case)["comparable"]
+    # Held particles come first; a lattice's metrics are read the same way.
+    metrics["scene"] = scene(held_particles=1, held_temperatures=[293.15], heat_delivered=0.0)
+    assert verdict(metrics, case)["not_compared"].startswith("not compared: held particles")
+    lattice = load_case(CASES_DIR / "lattice_2d.toml")
+    lattice_metrics = {
+        "final": {"relative_l2": 0.01, "relative_linf": 0.01, "mean_absolute": 0.001},
+        "max_absolute": 0.006, "lattice": {"order": {"relative_l2": 2.1, "max_absolute": 2.0}},
+        "scene": scene(heating=["left"], held_particles=2, held_temperatures=[293.15]),
+    }  # fmt: skip
+    assert verdict(lattice_metrics, lattice)["outcome"] == "outside"
 
 
 # ---------------------------------------------------------------- the metrics themselves
