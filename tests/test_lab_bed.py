@@ -30,7 +30,8 @@ def bed_conductivity(simulation) -> dict:
     depth = np.array([face - position[heat.regions[n], -1].mean() for n in names])
     rows = simulation.heat_outputs
     cold, hot = case.particles.temperature, case.punch.temperature
-    time = np.array([row["time"] for row in rows])
+    # The heat model's clock (from the lid's step); heat.csv's "time" is the run's.
+    time = np.array([row.get("heat_time", row["time"]) for row in rows])
     theta = np.array([[(row[f"T_{n}"] - cold) / (hot - cold) for n in names] for row in rows])
     fit = fit_semi_infinite(depth, time, theta)
     fraction, _ = core_packing_fraction(position, scene.bodies.radius, scene.box)
@@ -52,11 +53,17 @@ def smoke(*overrides: str):
     return load_case(path, [*load_case(path).case.smoke, *overrides])
 
 
-def test_the_packed_bed_smoke_heats_from_its_lid_and_fits_a_conductivity():
+def test_the_packed_bed_smoke_heats_from_its_lid_and_fits_a_conductivity(tmp_path):
+    from dem.rundir import RunDirectory
+
     case = smoke()
     assert case.heat.convection == "none" and case.heat.conductance == "hertz+gas_gap"
-    simulation = Simulation(case, build_scene(case))
-    simulation.run()
+    run_dir = RunDirectory(tmp_path / "run", case)
+    try:
+        simulation = Simulation(case, build_scene(case), run_dir)
+        simulation.run()
+    finally:
+        run_dir.close()
     heat = simulation.heat
     ledger = heat.stepper.ledger
     # Every wall adiabatic, no air: all the heat is the lid's, to round-off.
@@ -75,3 +82,50 @@ def test_the_packed_bed_smoke_heats_from_its_lid_and_fits_a_conductivity():
     # A bed four diameters deep is no continuum: only the order of magnitude is checked
     # (the deep beds of docs/studies.md come 16 % under ZBS with hertz+gas_gap).
     assert 0.1 * result["zbs"] < result["conductivity"] < 10.0 * result["zbs"]
+
+    # The same numbers from the run directory alone (coupling.packed_bed: heat.csv on the
+    # run's clock, steps.csv for the lid's step, the last state file for the depths and ε).
+    from coupling.packed_bed import bed_conductivity as from_files
+
+    files = from_files(run_dir.path)
+    assert files["names"] == ["upper", "lower"]
+    np.testing.assert_allclose(files["depth"], result["depth"], rtol=1e-12)
+    assert files["porosity"] == pytest.approx(result["porosity"], rel=1e-12)
+    # heat.csv's 17 significant digits against the rows in memory: the fits agree to 1e-6.
+    assert files["fits"]["erfc_offset"]["conductivity"] == pytest.approx(
+        result["conductivity"], rel=1e-6
+    )
+    assert files["zbs"] == pytest.approx(result["zbs"], rel=1e-12)
+    assert files["lid"][0] == count and files["lid"][1] == pytest.approx(conductance, rel=1e-3)
+
+
+def test_the_fit_below_a_probe_recovers_the_diffusivity_whatever_the_lid_resistance():
+    # Three probes of a semi-infinite solid stepped through a surface resistance (the
+    # offset δ = 18 mm, as the full bed's lid): θ = erfc((x + δ)/(2√(αt))). The region below
+    # the shallowest probe sees that probe's history as its surface, whatever made it: the
+    # fit there returns α without knowing δ. Its only error is the piecewise-linear surface
+    # history, second order in the output interval: measured 1.1e-6 at 10 s, 4.0e-5 at 60 s.
+    from scipy.special import erfc
+
+    from dem.conductance import fit_below_probe
+
+    alpha, offset = 2.5e-7, 0.018
+    depth = np.array([0.02, 0.05, 0.10])
+    errors = []
+    for interval in (10.0, 60.0):
+        time = np.arange(interval, 3600.0 + 1e-9, interval)
+        theta = erfc((depth[None, :] + offset) / (2.0 * np.sqrt(alpha * time[:, None])))
+        fit = fit_below_probe(depth, time, theta)
+        errors.append(abs(fit.diffusivity / alpha - 1.0))
+        assert fit.offset == depth[0] and fit.rms < 1e-5
+    assert errors[0] < 1e-5 and errors[1] < 1e-4
+    # Second order: six times the interval, about 36 times the error (between 25 and 50).
+    assert 25.0 < errors[1] / errors[0] < 50.0
+    # The erfc fit without the offset cannot absorb the resistance: α comes out far low.
+    from dem.conductance import fit_semi_infinite
+
+    time = np.arange(10.0, 3600.0 + 1e-9, 10.0)
+    theta = erfc((depth[None, :] + offset) / (2.0 * np.sqrt(alpha * time[:, None])))
+    assert fit_semi_infinite(depth, time, theta, fit_offset=False).diffusivity < 0.7 * alpha
+    with pytest.raises(ValueError, match="at least two probes"):
+        fit_below_probe(depth[:1], time, theta[:, :1])

@@ -1,0 +1,128 @@
+"""A heated packed bed's effective conductivity from its probe histories (issue 15;
+``cases/packed_bed_3d.toml``), beside Zehner–Bauer–Schlünder.
+
+A lid steps from T_0 to T_lid at the start of heating and the bed warms from the top, its
+region probes (``[[heat.probes]]`` slabs, like thermocouples) recording the mean temperature
+of their particles at every heat output. :func:`bed_conductivity` reads a run directory —
+``case.toml``, ``heat.csv``, ``steps.csv``, the last state file (the frozen bed) — and fits
+the bed's thermal diffusivity α three ways (:mod:`dem.conductance`):
+
+* ``below_probe``: the region below the shallowest probe, with that probe's measured history
+  as its surface (:func:`dem.conductance.fit_below_probe`, Duhamel's superposition; the
+  two-thermocouple method). No surface resistance enters: this is the bed's own α;
+* ``erfc_offset``: the semi-infinite step response erfc((x + δ)/(2√(αt))) with an offset δ
+  for the lid's contact resistance (:func:`dem.conductance.fit_semi_infinite`) — the Robin
+  boundary approximated by an equivalent depth, so α and δ trade off;
+* ``erfc``: the same without an offset (the lid taken as perfectly conducting: α too low).
+
+k = α (1 − ε) ρ_s c_s, the capacity of the grains (the gas's is negligible), ε the core
+porosity of the frozen bed (:func:`dem.packing.core_packing_fraction`); ZBS at that ε with
+the gas's conductivity (``air.conductivity``, or air's at ``air.temperature``), point
+contacts (:func:`coupling.studies.zbs_conductivity`). Depths are from the lid's face at
+rest to each region's mean centre height; θ = (T − T_0)/(T_lid − T_0); times on the heat
+model's clock (from the lid's step), i.e. the run's clock less the start of the punching,
+when the heat model starts.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["bed_conductivity", "probe_histories"]
+
+
+def probe_histories(run_dir: str | Path) -> dict:
+    """The region probes of a finished run (module docstring).
+
+    Returns
+    -------
+    dict with ``names``, ``depth`` (n_probes,) [m] below the lid's face, ``particles`` per
+    probe, ``time`` (n_times,) [s] since the lid's step, ``theta`` (n_times, n_probes),
+    ``face`` [m], ``porosity`` [-], ``case`` and ``state`` (the last state file's scene).
+    """
+    from cases import load_case
+    from dem.io.state import read_state
+    from dem.packing import core_packing_fraction
+
+    run_dir = Path(run_dir)
+    case = load_case(run_dir / "case.toml")
+    state = read_state(sorted((run_dir / "state").glob("state_*.h5"))[-1])
+    position = state.bodies.position
+    face = float(state.punch.face_height)
+    names, depth, counts = [], [], []
+    for probe in case.heat.probes:
+        if "low" not in probe:
+            continue  # a point probe: one particle, not a thermocouple's slab
+        low, high = np.asarray(probe["low"]), np.asarray(probe["high"])
+        inside = np.all((position >= low) & (position <= high), axis=1)
+        names.append(probe["name"])
+        depth.append(face - float(position[inside, -1].mean()))
+        counts.append(int(inside.sum()))
+    with open(run_dir / "heat.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    with open(run_dir / "steps.csv", newline="") as file:
+        steps = csv.DictReader(file)
+        first = next((row for row in steps if row["phase"] != "deposition"), None)
+    # heat.csv is on the run's clock; the heat model (and the lid's step) starts with the
+    # punching, one step before its first row.
+    start = float(first["time"]) - case.mechanics.dt if first is not None else 0.0
+    cold, hot = case.particles.temperature, case.punch.temperature
+    time = np.array([float(row["time"]) for row in rows]) - start
+    theta = np.array(
+        [[(float(row[f"T_{n}"]) - cold) / (hot - cold) for n in names] for row in rows]
+    )
+    fraction, _ = core_packing_fraction(position, state.bodies.radius, state.box)
+    return {"names": names, "depth": np.array(depth), "particles": counts, "time": time,
+            "theta": theta, "face": face, "porosity": 1.0 - fraction, "case": case,
+            "state": state}  # fmt: skip
+
+
+def bed_conductivity(run_dir: str | Path) -> dict:
+    """The fitted conductivities of a packed-bed run beside ZBS (module docstring).
+
+    Returns
+    -------
+    dict with the :func:`probe_histories` entries and ``fits`` ({"below_probe", "erfc_offset",
+    "erfc"}: each ``{"conductivity" [W/(m·K)], "diffusivity" [m²/s], "offset" [m], "rms",
+    "points"}``; ``below_probe`` None when the deeper probes saw nothing), ``zbs``
+    [W/(m·K)], ``capacity`` (1 − ε) ρ c [J/(m³·K)], ``gas`` λ_g [W/(m·K)], and ``lid``
+    (count, ΣH [W/K]) of the lid's conducting contacts as the run's log gives them (None
+    without the line).
+    """
+    from coupling.studies import zbs_conductivity
+    from dem.air import air_properties
+    from dem.conductance import fit_below_probe, fit_semi_infinite
+
+    result = probe_histories(run_dir)
+    case = result["case"]
+    material = case.materials[case.particles.material]
+    capacity = (1.0 - result["porosity"]) * material.density * material.heat_capacity
+    gas = case.air.conductivity or air_properties(case.air.temperature).conductivity
+    depth, time, theta = result["depth"], result["time"], result["theta"]
+
+    def described(fit) -> dict:
+        return {"conductivity": fit.conductivity(capacity), "diffusivity": fit.diffusivity,
+                "offset": fit.offset, "rms": fit.rms, "points": fit.points}  # fmt: skip
+
+    fits = {
+        "erfc": described(fit_semi_infinite(depth, time, theta, fit_offset=False)),
+        "erfc_offset": described(fit_semi_infinite(depth, time, theta, fit_offset=True)),
+    }
+    try:
+        fits["below_probe"] = described(fit_below_probe(depth, time, theta))
+    except ValueError:  # the deeper probes never rose above the fit's threshold
+        fits["below_probe"] = None
+    lid = None
+    log = Path(run_dir) / "run.log"
+    if log.is_file():
+        found = re.findall(r"heat: punch: (\d+) conducting contacts, ΣH = ([0-9.eE+-]+) W/K",
+                           log.read_text(encoding="utf-8", errors="replace"))  # fmt: skip
+        if found:
+            lid = (int(found[-1][0]), float(found[-1][1]))
+    porosity = result["porosity"]
+    return {**result, "fits": fits, "capacity": capacity, "gas": gas, "lid": lid,
+            "zbs": zbs_conductivity(porosity, material.conductivity, gas)}  # fmt: skip
