@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["bed_conductivity", "probe_histories"]
+__all__ = ["bed_conductivity", "probe_figure", "probe_histories"]
 
 
 def probe_histories(run_dir: str | Path) -> dict:
@@ -126,3 +126,38 @@ def bed_conductivity(run_dir: str | Path) -> dict:
     porosity = result["porosity"]
     return {**result, "fits": fits, "capacity": capacity, "gas": gas, "lid": lid,
             "zbs": zbs_conductivity(porosity, material.conductivity, gas)}  # fmt: skip
+
+
+def probe_figure(runs: dict[str, dict], path: str | Path) -> Path:
+    """θ of each region probe against time for several runs (``{label: bed_conductivity(...)}``),
+    with the below-probe fit's model of the deeper probes (dotted), as a PNG at ``path``."""
+    from coupling.figures_style import pyplot
+    from dem.conductance import below_probe_model
+
+    plt = pyplot()
+    figure, axes = plt.subplots(1, len(runs), figsize=(5.2 * len(runs), 3.8), squeeze=False)
+    for axis, (label, run) in zip(axes[0], runs.items(), strict=True):
+        hours = run["time"] / 3600.0
+        for k, name in enumerate(run["names"]):
+            axis.plot(hours, run["theta"][:, k], lw=1.6,
+                      label=f"{name}: {1e3 * run['depth'][k]:.0f} mm below the lid")  # fmt: skip
+        fit = run["fits"].get("below_probe")
+        if fit is not None:
+            model = below_probe_model(run["depth"], run["time"], run["theta"], fit["diffusivity"])
+            for column in range(model.shape[1]):
+                axis.plot(hours, model[:, column], "k:", lw=1.2,
+                          label="fit below the top probe" if column == 0 else None)  # fmt: skip
+            title = f"{label}: k = {fit['conductivity']:.3g} W/(m·K), ZBS {run['zbs']:.3g}"
+        else:
+            title = f"{label}: ZBS {run['zbs']:.3g} W/(m·K)"
+        axis.set_title(title, fontsize=9)
+        axis.set_xlabel("time since the lid's step [h]")
+        axis.set_ylabel("θ = (T − T₀)/(T_lid − T₀)")
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=7)
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path

@@ -65,6 +65,7 @@ __all__ = [
     "contact_conductance",
     "effective_radius",
     "SemiInfiniteFit",
+    "below_probe_model",
     "fit_below_probe",
     "fit_semi_infinite",
     "gas_gap_conductance",
@@ -462,6 +463,43 @@ def _ramp_response(distance: float, elapsed: np.ndarray, diffusivity: float) -> 
     return out
 
 
+def _duhamel(distance, t, knots, rate, alpha: float) -> np.ndarray:
+    """(n_t, n_distances) θ at ``distance`` below a surface whose θ is piecewise linear
+    between ``knots`` with slopes ``rate`` (:func:`fit_below_probe`)."""
+    out = np.empty((t.size, distance.size))
+    for column, x in enumerate(distance):
+        start = _ramp_response(x, t[:, None] - knots[None, :-1], alpha)
+        stop = _ramp_response(x, t[:, None] - knots[None, 1:], alpha)
+        out[:, column] = (start - stop) @ rate
+    return out
+
+
+def _below_probe_data(depth, time, theta):
+    """The shallowest probe's history as knots and slopes, and the deeper probes."""
+    order = np.argsort(depth)
+    top, deeper = order[0], order[1:]
+    distance = depth[deeper] - depth[top]
+    if np.any(distance <= 0):
+        raise ValueError(f"the probes' depths {depth.tolist()} must differ")
+    keep = time > 0
+    knots = np.concatenate(([0.0], time[keep]))  # θ₀ = 0 at the step, t = 0
+    surface = np.concatenate(([0.0], theta[keep, top]))
+    return top, deeper, distance, keep, knots, np.diff(surface) / np.diff(knots)
+
+
+def below_probe_model(
+    depth: np.ndarray, time: np.ndarray, theta: np.ndarray, diffusivity: float
+) -> np.ndarray:
+    """(n_times, n_probes − 1) θ of the deeper probes (in order of depth) that the
+    shallowest probe's history gives at ``diffusivity`` [m²/s] (:func:`fit_below_probe`'s
+    model; NaN at times ≤ 0)."""
+    depth, time, theta = (np.asarray(a, dtype=np.float64) for a in (depth, time, theta))
+    _, _, distance, keep, knots, rate = _below_probe_data(depth, time, theta)
+    out = np.full((time.size, distance.size), np.nan)
+    out[keep] = _duhamel(distance, time[keep], knots, rate, diffusivity)
+    return out
+
+
 def fit_below_probe(
     depth: np.ndarray,
     time: np.ndarray,
@@ -507,15 +545,7 @@ def fit_below_probe(
         )
     if np.any(np.diff(time) <= 0):
         raise ValueError("time must increase")
-    order = np.argsort(depth)
-    top, deeper = order[0], order[1:]
-    distance = depth[deeper] - depth[top]
-    if np.any(distance <= 0):
-        raise ValueError(f"the probes' depths {depth.tolist()} must differ")
-    keep = time > 0
-    knots = np.concatenate(([0.0], time[keep]))  # θ₀ = 0 at the step, t = 0
-    surface = np.concatenate(([0.0], theta[keep, top]))
-    rate = np.diff(surface) / np.diff(knots)
+    top, deeper, distance, keep, knots, rate = _below_probe_data(depth, time, theta)
     t, values = time[keep], theta[keep][:, deeper]
     use = np.any(values >= theta_min, axis=1)
     if np.count_nonzero(use) < 2:
@@ -523,16 +553,9 @@ def fit_below_probe(
     t, values = t[use], values[use]
     guess = float(distance.max() ** 2 / (4.0 * 0.4769**2 * t.mean()))
 
-    def model(alpha: float) -> np.ndarray:
-        out = np.empty_like(values)
-        for column, x in enumerate(distance):
-            start = _ramp_response(x, t[:, None] - knots[None, :-1], alpha)
-            stop = _ramp_response(x, t[:, None] - knots[None, 1:], alpha)
-            out[:, column] = (start - stop) @ rate
-        return out
-
     def residual(parameters: np.ndarray) -> np.ndarray:
-        return (model(math.exp(parameters[0]) * guess) - values).ravel()
+        alpha = math.exp(parameters[0]) * guess
+        return (_duhamel(distance, t, knots, rate, alpha) - values).ravel()
 
     result = least_squares(residual, np.array([0.0]), bounds=([-20.0], [20.0]),
                            xtol=1e-12, ftol=1e-12)  # fmt: skip

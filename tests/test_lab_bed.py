@@ -118,6 +118,11 @@ def test_the_fit_below_a_probe_recovers_the_diffusivity_whatever_the_lid_resista
         fit = fit_below_probe(depth, time, theta)
         errors.append(abs(fit.diffusivity / alpha - 1.0))
         assert fit.offset == depth[0] and fit.rms < 1e-5
+        # The model the fit uses (and the figure draws) gives the deeper probes' histories.
+        from dem.conductance import below_probe_model
+
+        model = below_probe_model(depth, time, theta, alpha)
+        assert np.abs(model - theta[:, 1:]).max() < 1e-4
     assert errors[0] < 1e-5 and errors[1] < 1e-4
     # Second order: six times the interval, about 36 times the error (between 25 and 50).
     assert 25.0 < errors[1] / errors[0] < 50.0
