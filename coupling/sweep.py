@@ -73,7 +73,7 @@ from pathlib import Path
 
 from cases.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError
 from coupling.sweep_point import RUN_UNITS, quiet, run_point, run_results
-from coupling.sweep_runner import SweepSummary, run_sweep
+from coupling.sweep_runner import SweepSummary, run_sweep, shown
 from coupling.sweep_study import KINDS, Point, Study, load_study, parse_study, point_id
 from coupling.sweep_table import extract, metric_unit, read_table, table_units, write_table
 
@@ -154,7 +154,7 @@ def _sweep(args: argparse.Namespace) -> int:
     if summary.failed:
         print(
             f"demfem sweep: {summary.failed} points failed (their errors are in "
-            f"{summary.out / 'results.csv'}); a rerun retries them",
+            f"{shown(summary.out / 'results.csv')}); a rerun retries them",
             file=sys.stderr,
         )
         return EXIT_RUN_FAILED

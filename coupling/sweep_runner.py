@@ -16,11 +16,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cases.errors import InputError, RunError
 from coupling.sweep_point import run_point
 from coupling.sweep_study import Study, load_study
-from coupling.sweep_table import complete_record, read_records, write_json, write_table
+from coupling.sweep_table import (
+    complete_record,
+    read_records,
+    write_json,
+    write_table,
+    write_text,
+)
 
-__all__ = ["SweepSummary", "run_sweep"]
+__all__ = ["SweepSummary", "prepare_out", "run_sweep", "shown"]
 
 
 @dataclass
@@ -60,8 +67,7 @@ def run_sweep(
     """
     study = study if isinstance(study, Study) else load_study(study)
     out = Path(out) if out is not None else Path("runs") / "sweeps" / study.name
-    (out / "points").mkdir(parents=True, exist_ok=True)
-    (out / "study.toml").write_text(study.text, encoding="utf-8")
+    prepare_out(out, study)
     started = time.perf_counter()
     records = read_records(out, study)
     summary = SweepSummary(out, len(study.points), records=records)
@@ -75,14 +81,22 @@ def run_sweep(
     write_table(study, records, out / "results.csv")
     echo(
         f"sweep {study.name}: {len(study.points)} points, {summary.skipped} already done, "
-        f"{len(todo)} to compute; output in {out}"
+        f"{len(todo)} to compute; output in {shown(out)}"
     )
     progress = _Progress(study, summary, len(todo), echo)
 
     def finished(record: dict) -> None:
         records[record["id"]] = complete_record(study, record)
-        write_json(out / "points" / f"{record['id']}.json", records[record["id"]])
-        write_table(study, records, out / "results.csv")
+        file = out / "points" / f"{record['id']}.json"
+        try:
+            write_json(file, records[record["id"]])
+            file = out / "results.csv"
+            write_table(study, records, file)
+        except OSError as error:  # disk full, folder removed: the points written are kept
+            raise RunError(
+                f"cannot write {shown(file)} ({error.strerror or error}); the points "
+                "finished before are kept, a rerun resumes"
+            ) from None
         progress.finished(records[record["id"]])
 
     specs = [
@@ -107,9 +121,37 @@ def run_sweep(
     echo(
         f"sweep {study.name}: {summary.done} done, {summary.failed} failed, "
         f"{summary.skipped} skipped (done before), {summary.not_run} left to do, "
-        f"in {_duration(summary.wall_time)}; table {out / 'results.csv'}"
+        f"in {_duration(summary.wall_time)}; table {shown(out / 'results.csv')}"
     )
     return summary
+
+
+def prepare_out(out: Path, study: Study) -> None:
+    """Make the output folder and write the study file into it, or refuse ``--out`` in one
+    line: a file where the folder should be, a folder that cannot be made or written
+    (read-only, a file on the way, a name the file system refuses).
+
+    Raises
+    ------
+    InputError
+        naming ``--out``, the path and the cause.
+    """
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", shown(out), "is a file, not a folder: give a folder")
+    try:
+        (out / "points").mkdir(parents=True, exist_ok=True)
+        write_text(out / "study.toml", study.text)
+    except (OSError, ValueError) as error:  # ValueError: a NUL in the path
+        cause = getattr(error, "strerror", None) or str(error)
+        raise InputError(
+            "--out", shown(out), f"cannot make or write the folder ({cause})"
+        ) from None
+
+
+def shown(path: Path) -> str:
+    """A path as text that any terminal prints: an undecodable byte of a file name
+    (``\\udcff`` from the command line) as its escape, not a UnicodeEncodeError."""
+    return str(path).encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 def _run_on_dask(specs, scheduler, workers, progress, finished) -> None:

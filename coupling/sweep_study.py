@@ -17,6 +17,7 @@ import importlib.util
 import itertools
 import json
 import math
+import re
 import sys
 import tomllib
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from cases.errors import InputError
 
 __all__ = [
     "KINDS",
+    "POINT_BYTES",
     "Point",
     "Study",
     "load_study",
@@ -109,7 +111,7 @@ def parse_study(text: str, path: str | Path, *, check_cases: bool = True) -> Stu
     for section in raw:
         if section not in _SECTIONS:
             raise InputError(
-                section, raw[section], f"unknown section; expected {sorted(_SECTIONS)}"
+                _spelled(section), raw[section], f"unknown section; expected {sorted(_SECTIONS)}"
             )
     study = raw.get("study")
     if not isinstance(study, dict):
@@ -117,11 +119,10 @@ def parse_study(text: str, path: str | Path, *, check_cases: bool = True) -> Stu
     for key in study:
         if key not in _STUDY_KEYS:
             raise InputError(
-                f"study.{key}", study[key], f"unknown key; expected {sorted(_STUDY_KEYS)}"
+                f"study.{_spelled(key)}", study[key], f"unknown key; expected {sorted(_STUDY_KEYS)}"
             )
     name = _string(study, "name", required=True)
-    if not name or "/" in name or name.startswith("."):
-        raise InputError("study.name", name, "must be a plain folder name")
+    _check_name(name)
     kind = _string(study, "kind", required=True)
     if kind not in KINDS:
         raise InputError("study.kind", kind, f"must be one of {list(KINDS)}")
@@ -149,19 +150,24 @@ def parse_study(text: str, path: str | Path, *, check_cases: bool = True) -> Stu
         isinstance(metrics, list) and metrics and all(isinstance(m, str) and m for m in metrics)
     ):
         raise InputError("study.metrics", metrics, "a non-empty list of dotted paths")
-    _check_columns(metrics, [*_table(raw, "parameters"), *_table(raw, "zip")])
-    fixed = _table(raw, "fixed")
-    parameters = {
-        key: _values(f"parameters.{key}", value) for key, value in _table(raw, "parameters").items()
-    }
-    zipped = {key: _values(f"zip.{key}", value) for key, value in _table(raw, "zip").items()}
+    tables = {section: _table(raw, section) for section in ("fixed", "parameters", "zip")}
     seen: dict[str, str] = {}
-    for section, table in (("fixed", fixed), ("parameters", parameters), ("zip", zipped)):
+    for section, table in tables.items():
         for key in table:
+            _check_key(section, key)
             if key in seen:
                 raise InputError(f"{section}.{key}", table[key], f"also set in [{seen[key]}]")
             seen[key] = section
-    factors = _factors(parameters, combine) + _factors(zipped, "zip")
+    _check_columns(metrics, [*tables["parameters"], *tables["zip"]])
+    # The grid's size before any of it is built: a num of 1e9 is refused in one line, not
+    # a MemoryError after minutes of building lists (issue 14, finding 6).
+    _check_size(tables["parameters"], combine, tables["zip"])
+    fixed = tables["fixed"]
+    parameters = {
+        key: _values(f"parameters.{key}", value) for key, value in tables["parameters"].items()
+    }
+    zipped = {key: _values(f"zip.{key}", value) for key, value in tables["zip"].items()}
+    factors = _factors(parameters, combine, "parameters") + _factors(zipped, "zip", "zip")
     varied_keys = tuple([*parameters, *zipped])
     points = []
     for index, combination in enumerate(itertools.product(*factors)):
@@ -212,10 +218,80 @@ def _check_columns(metrics: list[str], varied: list[str]) -> None:
         seen.add(metric)
 
 
+#: Bytes a point of a study costs the sweep process, for the size check before a grid is
+#: built (:func:`cases.budget.check_count`): measured 0.6 KiB for a Point with its settings
+#: (tracemalloc, 30 000 points of three keys), plus its record, its row of results.csv
+#: and, on Dask, its task and future in the scheduler: a rounded upper estimate.
+POINT_BYTES = 4096
+#: A key of [fixed], [parameters] or [zip]: a case key (dotted) or a function's argument.
+_KEY = re.compile(r"[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*")
+#: Longest study name (it is a folder name).
+_NAME_LENGTH = 128
+
+
+def _spelled(key: str) -> str:
+    """A key as TOML spells it: bare when it can be, else quoted with escapes (so that a
+    message naming it stays on one line)."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
+def _check_name(name: str) -> None:
+    """The study's name becomes a folder (runs/sweeps/NAME): one plain component, by the
+    rule of a case's name (:func:`cases.names.check_name`), and one that prints on one
+    line and fits a file system's name."""
+    from cases.names import check_name
+
+    check_name("study.name", name)
+    if len(name) > _NAME_LENGTH or name != name.strip() or not name.isprintable():
+        raise InputError(
+            "study.name", name,
+            f"must be printable, with no space at either end, and at most {_NAME_LENGTH} "
+            "characters (it names a folder)",
+        )  # fmt: skip
+
+
+def _check_key(section: str, key: str) -> None:
+    if not _KEY.fullmatch(key):
+        raise InputError(
+            f"{section}.{_spelled(key)}", key,
+            "not a key: a case key (section.key) or a function's argument name, of letters, "
+            "digits, '_' and '-'",
+        )  # fmt: skip
+
+
+def _check_size(parameters: dict, combine: str, zipped: dict) -> None:
+    """Refuse a grid whose points cannot fit in memory, from the sizes of its lists and
+    grids (each checked first) without building it."""
+    from cases.budget import check_count
+
+    sizes = {f"parameters.{k}": (_size(f"parameters.{k}", v), v) for k, v in parameters.items()}
+    zip_sizes = {f"zip.{k}": (_size(f"zip.{k}", v), v) for k, v in zipped.items()}
+    factors = []
+    for section, table, how in (("parameters", sizes, combine), ("zip", zip_sizes, "zip")):
+        if not table:
+            continue
+        if how == "product":
+            factors += [(where, size, value) for where, (size, value) in table.items()]
+            continue
+        lengths = {where.partition(".")[2]: size for where, (size, _) in table.items()}
+        if len(set(lengths.values())) != 1:
+            raise InputError(section, lengths, "zipped lists must have the same length")
+        where, (size, value) = next(iter(table.items()))
+        factors.append((where, size, value))
+    if not factors:
+        return
+    count = math.prod(size for _, size, _ in factors)
+    where, _, value = max(factors, key=lambda factor: factor[1])
+    check_count(where, value, count, POINT_BYTES, "grid points")
+
+
 def point_id(identity: dict) -> str:
     """Stable name of a point: the first 12 hex digits of the SHA-256 of its canonical JSON
-    (sorted keys, no spaces), the same on every machine and Python version."""
-    canonical = json.dumps(identity, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    (sorted keys, no spaces), the same on every machine and Python version. A TOML date or
+    time is its ISO text."""
+    canonical = json.dumps(
+        identity, sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=_iso
+    )
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:12]
 
 
@@ -258,12 +334,18 @@ def _case_file(name: str, study_path: Path) -> Path:
     return path.resolve()
 
 
-def _values(where: str, value) -> list:
-    """A list as given, or a grid {start, stop, num, spacing = "linear" | "log"}."""
+def _size(where: str, value) -> int:
+    """The number of values of a list or a grid (validated: :func:`_values`), without
+    building the grid."""
     if isinstance(value, list):
         if not value:
             raise InputError(where, value, "an empty list of values")
-        return value
+        return len(value)
+    return _grid(where, value)[2]
+
+
+def _grid(where: str, value) -> tuple[float, float, int, str]:
+    """A grid's start, stop, num and spacing, validated."""
     if isinstance(value, dict):
         unknown = set(value) - _GRID_KEYS
         if unknown:
@@ -272,14 +354,29 @@ def _values(where: str, value) -> list:
             )
         start, stop, num = value.get("start"), value.get("stop"), value.get("num")
         spacing = value.get("spacing", "linear")
-        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in (start, stop)):
-            raise InputError(where, value, "a grid needs numbers start and stop")
+        if not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in (start, stop)
+        ):
+            raise InputError(where, value, "a grid needs finite numbers start and stop")
         if not (isinstance(num, int) and not isinstance(num, bool) and num >= 1):
             raise InputError(where, value, "a grid needs an integer num >= 1")
         if spacing not in ("linear", "log"):
             raise InputError(where, spacing, "spacing must be 'linear' or 'log'")
         if spacing == "log" and not (start > 0 and stop > 0):
             raise InputError(where, value, "a log grid needs start and stop > 0")
+        return start, stop, num, spacing
+    raise InputError(where, value, "must be a list of values or a grid {start, stop, num}")
+
+
+def _values(where: str, value) -> list:
+    """A list as given, or a grid {start, stop, num, spacing = "linear" | "log"}."""
+    if isinstance(value, list):
+        if not value:
+            raise InputError(where, value, "an empty list of values")
+        return value
+    if isinstance(value, dict):
+        start, stop, num, spacing = _grid(where, value)
         if num == 1:
             return [float(start)]
         if spacing == "linear":
@@ -292,7 +389,7 @@ def _values(where: str, value) -> list:
     raise InputError(where, value, "must be a list of values or a grid {start, stop, num}")
 
 
-def _factors(table: dict[str, list], combine: str) -> list[list[dict]]:
+def _factors(table: dict[str, list], combine: str, section: str) -> list[list[dict]]:
     """The axes of the product: one per key, or one for all keys zipped."""
     if not table:
         return []
@@ -300,19 +397,43 @@ def _factors(table: dict[str, list], combine: str) -> list[list[dict]]:
         return [[{key: value} for value in values] for key, values in table.items()]
     lengths = {key: len(values) for key, values in table.items()}
     if len(set(lengths.values())) != 1:
-        raise InputError("zip", lengths, "zipped lists must have the same length")
+        raise InputError(section, lengths, "zipped lists must have the same length")
     keys = list(table)
     return [[dict(zip(keys, row, strict=True)) for row in zip(*table.values(), strict=True)]]
 
 
 def _toml_value(value) -> str:
-    import tomli_w
+    """A value as inline TOML, on one line (the text of a ``--set`` override)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, int | str):
+        # JSON's string escapes are TOML's basic-string escapes.
+        return json.dumps(value, ensure_ascii=False) if isinstance(value, str) else str(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        items = (
+            f"{json.dumps(k, ensure_ascii=False)} = {_toml_value(v)}" for k, v in value.items()
+        )
+        return "{" + ", ".join(items) + "}"
+    return value.isoformat()  # a TOML date, time or date-time
 
-    return tomli_w.dumps({"v": value}).partition("=")[2].strip()
+
+def _iso(value) -> str:
+    """A TOML date or time in JSON: its ISO text."""
+    if hasattr(value, "isoformat"):
+        return value.isoformat()
+    raise TypeError(f"{type(value).__name__} is not a TOML value")
 
 
 def _short(value) -> str:
-    text = json.dumps(value) if not isinstance(value, str) else value
+    text = json.dumps(value, default=_iso) if not isinstance(value, str) else value
     return text if len(text) <= 24 else text[:21] + "..."
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "table_units",
     "write_json",
     "write_table",
+    "write_text",
 ]
 
 
@@ -124,7 +125,7 @@ def write_table(study: Study, records: dict, path: Path) -> None:
                 record.get("error", ""),
             ]
         )
-    _write_text(path, buffer.getvalue())
+    write_text(path, buffer.getvalue())
 
 
 def read_table(path: str | Path) -> list[dict]:
@@ -203,7 +204,7 @@ def _cell(value) -> str:
 
 
 def write_json(path: Path, record: dict) -> None:
-    _write_text(path, json.dumps(record, indent=1, default=_json_default) + "\n")
+    write_text(path, json.dumps(record, indent=1, default=_json_default) + "\n")
 
 
 def _json_default(value):
@@ -216,7 +217,7 @@ def _json_default(value):
     return str(value)
 
 
-def _write_text(path: Path, text: str) -> None:
+def write_text(path: Path, text: str) -> None:
     """Write through a temporary file and rename: readers never see half a file."""
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     temporary.write_text(text, encoding="utf-8")

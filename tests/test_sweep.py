@@ -312,3 +312,149 @@ def test_run_results_carry_their_units():
     assert metric_unit(results, "phases.punching.wall_time") == "s"
     assert metric_unit(results, "phases.punching.steps") == "count"
     assert metric_unit(results, "nowhere") is None
+
+
+def test_out_that_is_a_file_or_cannot_be_made_is_one_line_naming_it(tmp_path, capsys):
+    # Issue 14, finding 9: `demfem sweep --out FILE` was a NotADirectoryError traceback.
+    from coupling.cli import main as demfem
+
+    path = study_file(tmp_path)
+    afile = tmp_path / "afile"
+    afile.write_text("precious")
+    for out in (afile, afile / "below", "/proc/no/such/place", tmp_path / "nul\x00byte"):
+        assert demfem(["sweep", str(path), "--workers", "1", "--out", str(out)]) == 3
+        error = capsys.readouterr().err
+        assert error.count("\n") == 1 and error.startswith("demfem: error: --out = "), error
+        assert "Traceback" not in error
+    assert afile.read_text() == "precious"
+    assert calls(tmp_path) == []  # refused before any point ran
+
+
+def test_a_write_that_fails_mid_sweep_is_one_line_and_keeps_the_points(
+    tmp_path, capsys, monkeypatch
+):
+    from coupling import sweep_table
+    from coupling.cli import main as demfem
+
+    path = study_file(tmp_path)
+    out = tmp_path / "out"
+    real = sweep_table.write_text
+    points = []
+
+    def full_disk(target, text):
+        if target.suffix == ".json":
+            if len(points) == 1:  # the second point's JSON meets a full disk
+                raise OSError(28, "No space left on device")
+            points.append(target)
+        real(target, text)
+
+    monkeypatch.setattr(sweep_table, "write_text", full_disk)
+    code = demfem(["sweep", str(path), "--workers", "1", "--out", str(out)])
+    monkeypatch.undo()
+    error = capsys.readouterr().err
+    assert code == EXIT_RUN_FAILED and error.count("\n") == 1, error
+    assert "No space left on device" in error and ".json" in error
+    assert len(list((out / "points").glob("*.json"))) == 1  # the first point's; resumable
+    summary = run_sweep(path, out, workers=1, echo=lambda line: None)
+    assert (summary.skipped, summary.done) == (1, 11)
+
+
+def test_a_grid_too_large_for_memory_is_refused_before_it_is_built(tmp_path, monkeypatch):
+    # Issue 14, finding 6: a grid of 1e9 points failed with a MemoryError.
+    from coupling import sweep_study
+
+    (tmp_path / "points.py").write_text(POINTS)
+    path = tmp_path / "study.toml"
+
+    def study(num: int) -> None:
+        path.write_text(
+            '[study]\nname = "big"\nkind = "function"\nfunction = "points.py:square"\n'
+            'metrics = ["value"]\n[fixed]\nscale = 1.0\n[parameters]\ny = [1, 2]\n'
+            f"x = {{ start = 0, stop = 1, num = {num} }}\n"
+        )
+
+    def built(*args):
+        raise AssertionError("a grid was built before its size was checked")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(sweep_study, "_values", built)
+        study(10**12)
+        with pytest.raises(InputError) as caught:
+            load_study(path)
+    assert caught.value.field == "parameters.x" and "2e+12 grid points" in str(caught.value)
+    # The estimate is the points × POINT_BYTES against the memory available: 1 MiB holds
+    # 256 points of 4 KiB; 2 × 100 points fit, 2 × 200 do not.
+    monkeypatch.setattr("cases.budget.available_memory", lambda: 2**20)
+    study(100)
+    assert len(load_study(path).points) == 200
+    study(200)
+    with pytest.raises(InputError, match="400 grid points need about 1.56 MiB"):
+        load_study(path)
+
+
+@pytest.mark.parametrize(
+    ("entry", "field"),
+    [
+        ('name = "../escaped"', "study.name"),
+        ('name = "/tmp/absolute"', "study.name"),
+        ('name = "new\\nline"', "study.name"),
+        ('name = "a\\\\b"', "study.name"),
+        ('name = ".."', "study.name"),
+        ('[parameters]\n"a\\nb" = [1]', 'parameters."a\\nb"'),
+        ('[parameters]\n"a b" = [1]', 'parameters."a b"'),
+        ("[parameters]\nx = { start = nan, stop = 1, num = 3 }", "parameters.x"),
+        ("[parameters]\nx = { start = 0, stop = inf, num = 3 }", "parameters.x"),
+        ("[parameters]\nx = []", "parameters.x"),
+        ('["odd\\nsection"]\na = 1', '"odd\\nsection"'),
+    ],
+)
+def test_bad_names_keys_and_grids_are_one_line_naming_the_field(tmp_path, entry, field):
+    (tmp_path / "points.py").write_text(POINTS)
+    path = tmp_path / "study.toml"
+    name = "" if entry.startswith("name") else 'name = "ok"\n'
+    study, _, tables = entry.partition("\n[") if not entry.startswith("name") else (entry, "", "")
+    if entry.startswith("["):
+        study, tables = "", entry
+    path.write_text(
+        f'[study]\n{name}{study if entry.startswith("name") else ""}\nkind = "function"\n'
+        f'function = "points.py:square"\nmetrics = ["value"]\n{tables}\n'
+    )
+    with pytest.raises(InputError) as caught:
+        load_study(path)
+    assert caught.value.field == field and "\n" not in str(caught.value)
+
+
+def test_a_value_becomes_one_line_of_toml_that_reads_back_the_same():
+    # The overrides were written by tomli_w: a table value came out as "[v]\na = 1", whose
+    # text after the first "=" is "1", so a point's case got 1 for a table; lists spanned
+    # several lines.
+    import datetime
+    import math
+    import tomllib
+
+    from coupling.sweep import Point
+
+    values = [1, -2.5, 1e300, True, "quote \" and\nnewline é", [1, [2, 3.5]], [],
+              {"a": 1, "b c": [True, "x"]}, datetime.date(1979, 5, 27),
+              datetime.time(7, 32), math.inf]  # fmt: skip
+    point = Point("id", 0, {}, {f"k{i}": v for i, v in enumerate(values)})
+    for override, value in zip(point.overrides(), values, strict=True):
+        text = override.partition("=")[2]
+        assert "\n" not in text
+        assert tomllib.loads(f"v = {text}")["v"] == value
+    nan = Point("id", 0, {}, {"k": math.nan}).overrides()[0]
+    assert math.isnan(tomllib.loads(f"v = {nan.partition('=')[2]}")["v"])
+
+
+def test_toml_dates_are_values_like_any_other(tmp_path):
+    # A TOML date in [parameters] raised TypeError in the point's id (json.dumps).
+    (tmp_path / "points.py").write_text(POINTS)
+    path = tmp_path / "study.toml"
+    path.write_text(
+        '[study]\nname = "dates"\nkind = "function"\nfunction = "points.py:square"\n'
+        'metrics = ["value"]\n[fixed]\nscale = 1.0\nx = 2\n'
+        "[parameters]\ny = [1979-05-27, 1979-05-28]\n"
+    )
+    study = load_study(path)
+    assert len({p.id for p in study.points}) == 2
+    assert [p.id for p in load_study(path).points] == [p.id for p in study.points]
