@@ -484,7 +484,9 @@ def test_step_log_header_and_values(tmp_path):
     first = dict(zip(rows[0], rows[1], strict=True))
     assert first["step"] == "1" and float(first["time"]) == time
     assert float(first["kinetic_energy"]) == 2.5e-7 and first["converged"] == "1"
-    assert first["contacts"] == "" and first["punch_position"] == ""
+    assert first["loaded_contacts"] == "" and first["punch_position"] == ""
+    # The contact counts are named for what they hold (issue 16), widest first.
+    assert rows[0][3:6] == ["candidates", "solved_candidates", "loaded_contacts"]
     second = dict(zip(rows[0], rows[2], strict=True))
     assert second["step"] == "2" and np.isnan(float(second["residual"]))
     assert second["converged"] == "0"

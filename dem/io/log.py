@@ -31,8 +31,9 @@ DEFAULT_COLUMNS = (
     "step",
     "time",
     "kinetic_energy",
-    "contacts",
-    "active_contacts",
+    "candidates",
+    "solved_candidates",
+    "loaded_contacts",
     "iterations",
     "residual",
     "converged",
@@ -46,11 +47,13 @@ COLUMN_UNITS = {
     "step": "",  # steps taken when the row is written
     "time": "s",
     "kinetic_energy": "J",  # translational + rotational, of the particles
-    # The two contact counts, as the run writes them (dem.nscd.StepReport): the names are
-    # historical and kept while the run loop writes them; see docs/state-format.md.
-    "contacts": "",  # loaded contacts: candidates with r_n > 0 (StepReport.contacts)
-    "active_contacts": "",  # solved candidates: within the alert distance, or predicted
-    # to close within the step, so entered in the solver (StepReport.solved)
+    # The contact counts of the step (dem.nscd.StepReport; docs/state-format.md, steps.csv),
+    # from the widest to the narrowest: every row of the table, those the solver took,
+    # those left carrying a force.
+    "candidates": "",  # rows of the candidate table (StepReport.candidates)
+    "solved_candidates": "",  # candidates within the alert distance, or predicted to close
+    # within the step, so entered in the solver (StepReport.solved)
+    "loaded_contacts": "",  # candidates carrying a force, r_n > 0 (StepReport.contacts)
     "iterations": "",  # NSGS sweeps of the step, all its solves together (≤ max_iterations)
     "residual": "1",  # the solver's convergence measure at exit (relative)
     "converged": "",  # 1 if the criterion was met within the step's sweep budget, else 0
