@@ -224,3 +224,52 @@ def test_the_frozen_network_averages_the_last_steps_of_the_deposition():
     assert len(last) >= 2  # an average of several steps, not one
     assert np.array_equal(recorder.frozen, np.mean(last, axis=0))
     assert not np.array_equal(recorder.frozen, recorder.steps[-1][2])  # not the last step's
+
+
+def test_the_step_log_counts_what_its_columns_name(smoke_comparison):
+    # steps.csv's contact counts (issue 16), read back against the state file of the same
+    # step: every row of the candidate table, those the solver took (a subset), those
+    # carrying a normal impulse (a subset of the solved: an unsolved candidate carries none).
+    path = smoke_comparison[2]
+    with open(path / "steps.csv", newline="") as file:
+        rows = {int(row["step"]): row for row in csv.DictReader(file)}
+    checked = 0
+    for state_file in sorted((path / "state").glob("state_*.h5")):
+        scene = read_state(state_file)
+        row = rows.get(scene.step)
+        if row is None or float(row["time"]) != scene.time:  # the first frame; the final one
+            continue
+        table = scene.candidates
+        assert int(row["candidates"]) == table.count
+        assert int(row["loaded_contacts"]) == int(np.count_nonzero(table.impulse[:, 0] > 0))
+        assert table.count >= int(row["solved_candidates"]) >= int(row["loaded_contacts"]) > 0
+        checked += 1
+    assert checked >= 3  # steps 300, 400, 500 (output.every = 100)
+
+
+def test_the_sweep_options_of_the_case_reach_the_solver(monkeypatch):
+    # mechanics.sweep_order / symmetric_sweep / relaxation / parallel_sweep (issue 16): what
+    # nscd_step is called with in the run's loop, recorded by a spy around the real step.
+    import dem.run.simulation as run_module
+
+    seen = []
+
+    def spy(scene, detector, parameters):
+        seen.append(parameters)
+        return real(scene, detector, parameters)
+
+    real = run_module.nscd_step
+    monkeypatch.setattr(run_module, "nscd_step", spy)
+    options = {"sweep_order": "upward", "symmetric": True, "relaxation": 1.3, "parallel": True}
+    for overrides, expected in (
+        ((), {"sweep_order": "table", "symmetric": False, "relaxation": 1.0, "parallel": False}),
+        (("mechanics.sweep_order=upward", "mechanics.symmetric_sweep=true",
+          "mechanics.relaxation=1.3", "mechanics.parallel_sweep=true"), options),
+    ):  # fmt: skip
+        case = small_case(*overrides, count=40)
+        simulation = Simulation(case, build_scene(case))
+        seen.clear()
+        simulation.advance("probe", drive_punch=False, limit=2 * case.mechanics.dt)
+        assert len(seen) == 2
+        for parameters in seen:
+            assert {name: getattr(parameters, name) for name in expected} == expected

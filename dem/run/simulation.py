@@ -110,6 +110,10 @@ class Simulation:
             max_iterations=mechanics.max_iterations,
             alert_distance=case.detection.alert_distance,
             overlap_correction=mechanics.overlap_correction,
+            sweep_order=mechanics.sweep_order,
+            symmetric=mechanics.symmetric_sweep,
+            relaxation=mechanics.relaxation,
+            parallel=mechanics.parallel_sweep,
         )
         self.limits = guards.Limits.from_case(case)
         self.rest = guards.RestCriterion.from_case(case)
