@@ -21,6 +21,7 @@ range) exit 0, ``fail`` exits 0 — the verdict is reported; with ``--strict`` `
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import logging
@@ -30,9 +31,13 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from dem.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
+from cases.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
 from dem.progress import progress_logging_handler
-from dem.run.guards import EXIT_WRITE_FAILED, WriteError
+
+#: Exit code of a run whose output could not be written (:class:`dem.run.guards.WriteError`;
+#: tests/test_cli.py ties the two). Not imported from there: importing ``dem.run`` loads the
+#: whole DEM, which ``demfem list`` and ``demfem report`` do not need.
+EXIT_WRITE_FAILED = 7
 
 #: Exit code of a comparison that changed against its baseline, or (``--strict``) whose
 #: verdict is "fail".
@@ -42,7 +47,16 @@ EXIT_OUTSIDE = 6
 #: Exit code of an interrupted run (Ctrl-C), as a shell reports SIGINT.
 EXIT_INTERRUPTED = 130
 
-__all__ = ["EXIT_OUTSIDE", "EXIT_REGRESSION", "exit_code", "main", "summary_table", "version"]
+__all__ = [
+    "EXIT_OUTSIDE",
+    "EXIT_REGRESSION",
+    "EXIT_WRITE_FAILED",
+    "annotate_zeros",
+    "exit_code",
+    "main",
+    "summary_table",
+    "version",
+]
 
 
 def version() -> str:
@@ -71,10 +85,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as error:
         print(f"demfem: error: {error}", file=sys.stderr)
         return EXIT_INPUT_ERROR
-    except WriteError as error:  # an output could not be written: the last checkpoint stays
-        print(f"demfem: {error}", file=sys.stderr)
-        return EXIT_WRITE_FAILED
     except RunError as error:
+        if _is_write_error(error):  # an output could not be written: the last checkpoint stays
+            print(f"demfem: {error}", file=sys.stderr)
+            return EXIT_WRITE_FAILED
         print(f"demfem: run failed: {error}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except KeyboardInterrupt:
@@ -85,6 +99,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     finally:
         root.removeHandler(console)
+
+
+def _is_write_error(error: RunError) -> bool:
+    """Whether ``error`` is a :class:`dem.run.guards.WriteError`, without importing the DEM:
+    one can only have been raised once ``dem.run.guards`` was imported."""
+    guards = sys.modules.get("dem.run.guards")
+    return guards is not None and isinstance(error, guards.WriteError)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -109,6 +130,11 @@ def _parser() -> argparse.ArgumentParser:
         "case", help="print a case as resolved (defaults and overrides applied)"
     )
     _case_arguments(case)
+    case.add_argument(
+        "--repack",
+        action="store_true",
+        help="as demfem run --repack: a loose start instead of the case's packed state",
+    )
     case.set_defaults(handler=_case)
 
     run = commands.add_parser(
@@ -265,8 +291,45 @@ def _list(args: argparse.Namespace) -> int:
 def _case(args: argparse.Namespace) -> int:
     import tomli_w
 
-    print(tomli_w.dumps(_load(args).resolved), end="")
+    from dem.build import build_scene
+
+    if args.repack:
+        args.overrides = ["particles.initial=loose", *args.overrides]
+    case = _load(args)
+    # The checks demfem run makes before it writes anything (the packed state's count and
+    # dimension, the starting state inside the box and without overlaps): a case this
+    # prints is one that run accepts, and one it refuses is refused here in the same line.
+    build_scene(case)
+    print(annotate_zeros(tomli_w.dumps(case.resolved)), end="")
     return 0
+
+
+def annotate_zeros(text: str) -> str:
+    """The resolved case's TOML with a comment after each key set to 0 that means
+    something else (``mesh_size = 0.0  # 0: two mean particle diameters``), the meaning
+    from the schema's documentation of the key ("… (0: meaning)"); still valid TOML."""
+    import re
+
+    from cases.keys import file_key
+    from cases.schema import SECTIONS
+
+    meanings: dict[tuple[str, str], str] = {}
+    for section, (spec, _, _) in SECTIONS.items():
+        for f in dataclasses.fields(spec):
+            found = re.search(r"\(0: ([^()]*(?:\([^()]*\)[^()]*)*)\)|; 0: (.*)$", f.metadata["doc"])
+            if found:
+                meanings[section, file_key(f)] = (found.group(1) or found.group(2)).strip()
+    lines, section = [], ""
+    for line in text.splitlines():
+        header = re.fullmatch(r"\[([^\]]+)\]", line)
+        if header:
+            section = header.group(1).split(".")[0]  # [materials.steel] -> materials
+        name, equals, value = line.partition(" = ")
+        meaning = meanings.get((section, name))
+        if equals and meaning and value in ("0", "0.0"):
+            line = f"{line}  # 0: {meaning}"
+        lines.append(line)
+    return "\n".join(lines) + ("\n" if text.endswith("\n") else "")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -364,9 +427,6 @@ def _compare(args: argparse.Namespace) -> int:
         result.metrics["timings"]["report"] = time.perf_counter() - started
         write_metrics(run_dir.path / "metrics.json", result.metrics)
     checks = None
-    from cases.loader import validate_compare_options
-
-    validate_compare_options(args.mesh_size, args.width)  # before the DEM runs
     if args.baseline is not None:
         from coupling.regression import check_baseline
 

@@ -26,6 +26,8 @@ import numpy as np
 from dem.errors import InputError
 
 __all__ = [
+    "BIOT_UNITS",
+    "PACKED_BED_UNITS",
     "biot_point",
     "biot_report",
     "markdown_table",
@@ -77,6 +79,28 @@ def _lumped_history(rate, loads, ends, air_rate, t_air, initial, times) -> np.nd
     return steady + (np.exp(-np.outer(times, values)) * start) @ vectors.T
 
 
+#: Units of :func:`biot_point`'s results (dotted path or pattern -> unit, the convention of
+#: ``metrics.json``'s table, :func:`coupling.metrics.units_table`: '1' a dimensionless
+#: ratio, an explanation in parentheses; the sweep puts them in results.csv's headers).
+BIOT_UNITS = {
+    "model": "",
+    "contact_ratio": "1 (a/R)",
+    "biot": "1 (hR/λ)",
+    "error": "1 (|T̄_resolved − T_lumped|/ΔT)",
+    "signed_error": "1 ((T̄_resolved − T_lumped)/ΔT)",
+    "error_time": "s",
+    "error_sphere": "index (1 the first sphere)",
+    "tau_fast": "s",
+    "tau_slow": "s",
+    "diffusion_time": "s (R²ρc_p/λ)",
+    "windows.*.duration": "s",
+    "windows.*.steps": "count",
+    "windows.*.dt": "s",
+    "elements": "count",
+    "timings.*": "s",
+}
+
+
 def biot_point(settings: dict, case, out: Path) -> dict:
     """Largest error of the lumped model against the resolved one (the Biot ≪ 1 study).
 
@@ -96,7 +120,8 @@ def biot_point(settings: dict, case, out: Path) -> dict:
     (see the code: the start at Δt = τ_fast/``steps_per_tau``, then the whole at most
     ``max_steps`` steps). The error is max over time and spheres of
     |T̄_resolved − T_lumped| / ΔT, T̄ the volume mean, ΔT the initial temperature
-    difference; the signed error at that moment is also reported.
+    difference; the signed error at that moment is also reported. ``units`` is
+    :data:`BIOT_UNITS`.
     """
     from fem_reference.resolved import ResolvedChain, sphere_chain_mesh
 
@@ -167,6 +192,7 @@ def biot_point(settings: dict, case, out: Path) -> dict:
         "windows": steps,
         "elements": int(chain.mesh.t.shape[1]),
         "timings": {"mesh": mesh_time, "total": time.perf_counter() - started},
+        "units": dict(BIOT_UNITS),
     }
 
 
@@ -194,6 +220,22 @@ def zbs_conductivity(
     return fluid * ((1.0 - root) + root * (flattening * kappa + (1.0 - flattening) * core))
 
 
+#: Units of :func:`packed_bed_point`'s results (as :data:`BIOT_UNITS`).
+PACKED_BED_UNITS = {
+    "conductivity.*": "W/(m·K)",
+    "contacts.*": "count",
+    "porosity": "1",
+    "particles": "count",
+    "bed_height": "m",
+    "coordination": "1 (loaded contacts per particle)",
+    "flattening": "1 (mean (a/R)²)",
+    "fluid_conductivity": "W/(m·K)",
+    "solid_conductivity": "W/(m·K)",
+    "zbs*": "W/(m·K)",
+    "timings.*": "s",
+}
+
+
 def packed_bed_point(settings: dict, case, out: Path) -> dict:
     """Effective conductivity of a deposited packing for each law of ``settings["laws"]``.
 
@@ -209,12 +251,13 @@ def packed_bed_point(settings: dict, case, out: Path) -> dict:
     φ = the mean (a/R)² of the Hertz contacts between particles (Bauer–Schlünder's
     flattening: the contacts' share of a sphere's cross-section). Rows that conduct
     nothing (rattlers under the Hertz law) are given a negligible conductance (see code).
+    ``units`` is :data:`PACKED_BED_UNITS`.
     """
     from scipy.spatial import cKDTree
 
     from coupling.homogenise import virtual_conductivity
     from coupling.pipeline import FrozenNetwork
-    from coupling.sweep import quiet
+    from coupling.sweep_point import quiet
     from dem.air import air_properties
     from dem.build import build_scene
     from dem.conductance import contact_conductance
@@ -290,6 +333,7 @@ def packed_bed_point(settings: dict, case, out: Path) -> dict:
         "zbs_flattened": zbs_conductivity(porosity, material.conductivity, fluid, flattening),
         "zbs_contacts_only": math.sqrt(1.0 - porosity) * flattening * material.conductivity,
         "timings": {"total": time.perf_counter() - started},
+        "units": dict(PACKED_BED_UNITS),
     }
     return results
 

@@ -221,3 +221,72 @@ def test_compare_lattice_prints_a_passing_verdict_and_strict_exits_0(tmp_path, c
     assert metrics["lattice"]["levels"]["columns"] == [4, 8]
     # θ differences fall as O(d²): the order checked is at least the tolerance, 1.7.
     assert metrics["lattice"]["order"]["max_absolute"] >= 1.7
+
+
+def test_demfem_list_and_the_command_line_module_do_not_load_the_dem_run():
+    # coupling/cli.py imported dem.run.guards (for WriteError) at module level, so that
+    # `demfem list` loaded the whole DEM and numba (issue 17). A fresh interpreter: this
+    # test process has imported dem.run already.
+    probe = (
+        "import contextlib, io, sys\n"
+        "import coupling.cli\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    code = coupling.cli.main(['list'])\n"
+        "print(code, 'dem.run' in sys.modules, 'numba' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["0", "False", "False"], done.stdout
+
+
+def test_a_write_error_keeps_its_own_exit_code_without_the_import():
+    from coupling import cli
+    from dem.run.guards import EXIT_WRITE_FAILED, WriteError
+
+    assert cli.EXIT_WRITE_FAILED == EXIT_WRITE_FAILED  # the one value, held twice: tied here
+    assert cli._is_write_error(WriteError("cannot write x"))
+    from dem.errors import RunError
+
+    assert not cli._is_write_error(RunError("blow-up"))
+
+
+@pytest.mark.parametrize(
+    "arguments",
+    [
+        ["--set", "particles.count=200"],  # the README's example: the bed holds 1000
+        ["--set", "particles.packed_state=."],  # a folder as the packed state
+        ["--set", "punch.height=0.2"],
+    ],
+)
+def test_demfem_case_refuses_what_demfem_run_refuses_in_the_same_line(arguments, tmp_path, capsys):
+    # `demfem case punch_2d --set particles.count=200` printed the case (exit 0) and
+    # `demfem run` refused it (exit 3): the packed state's count is checked when the scene
+    # is built, which case now does too.
+    assert main(["run", FLAGSHIP, *arguments, "--out", str(tmp_path / "run")]) == EXIT_INPUT_ERROR
+    refused = capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+    assert main(["case", FLAGSHIP, *arguments]) == EXIT_INPUT_ERROR
+    captured = capsys.readouterr()
+    assert captured.err == refused and captured.err.count("\n") == 1 and captured.out == ""
+
+
+def test_demfem_case_repack_takes_a_loose_start_as_run_does(capsys):
+    assert main(["case", FLAGSHIP, "--repack", "--set", "particles.count=200"]) == 0
+    import tomllib
+
+    printed = tomllib.loads(capsys.readouterr().out)
+    assert printed["particles"]["initial"] == "loose" and printed["particles"]["count"] == 200
+
+
+def test_demfem_case_says_what_a_zero_means_and_stays_valid_toml(capsys):
+    import tomllib
+
+    assert main(["case", FLAGSHIP]) == 0
+    text = capsys.readouterr().out
+    # 0 means "automatic" for these: the meaning from the schema's documentation.
+    assert "mesh_size = 0.0  # 0: two mean particle diameters\n" in text
+    assert "width = 0.0  # 0: four mean particle diameters\n" in text
+    # A key that is 0 and means 0 gets no comment.
+    assert "restitution = 0.0\n" in text
+    # The comments change no value: the printed case is the resolved case.
+    assert tomllib.loads(text) == json.loads(json.dumps(load_case(FLAGSHIP).resolved))

@@ -110,3 +110,50 @@ def test_a_run_study_collects_the_runs_own_outputs(tmp_path):
         assert float(row["theta.axis_1d"]) == pytest.approx(theta, rel=1e-9)
     # The two laws give different heat: the parameter reached the run.
     assert rows[0]["heat.punch_heat_flow"] != rows[1]["heat.punch_heat_flow"]
+
+
+def leaves(table: dict, prefix: str = ""):
+    """The dotted paths of a results table's numbers (list entries by index)."""
+    for key, value in table.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            yield from leaves(value, f"{path}.")
+        elif isinstance(value, list):
+            yield from leaves(dict(enumerate(value)), f"{path}.")
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            yield path
+
+
+def test_biot_point_says_the_unit_of_every_number_it_returns():
+    # Issue 17: biot_point returned no units table, so the sweep's headers had none.
+    from coupling.studies import BIOT_UNITS
+    from coupling.sweep import metric_unit
+
+    results = biot_point(
+        {"contact_ratio": 0.03, "biot": 0.1, "steps_per_tau": 10, "max_steps": 50}, None, None
+    )
+    assert results["units"] == BIOT_UNITS
+    numbers = list(leaves({k: v for k, v in results.items() if k != "units"}))
+    assert "windows.0.dt" in numbers and "timings.total" in numbers
+    missing = [p for p in numbers if metric_unit(results, p) is None]
+    assert missing == []
+    # The units follow from what the numbers are: times, ratios, counts.
+    paths = ("tau_fast", "error", "elements", "windows.1.steps")
+    assert [metric_unit(results, p) for p in paths] == ["s", "1", "count", "count"]
+
+
+def test_docs_show_the_header_results_csv_has(tmp_path):
+    # docs/studies.md said the columns were "elapsed_s, error"; they are "elapsed [s]" and
+    # "failure", with the metrics' units. The header of the biot study's table, written
+    # by the sweep's own writer with biot_point's units, must be the one the page shows.
+    from coupling.studies import BIOT_UNITS
+    from coupling.sweep import write_table
+
+    study = load_study(CASES_DIR / "studies" / "biot.toml")
+    first = study.points[0]
+    records = {first.id: {"status": "done", "results": {"units": BIOT_UNITS}, "metrics": {}}}
+    write_table(study, records, tmp_path / "results.csv")
+    header = (tmp_path / "results.csv").read_text().splitlines()[0]
+    page = (CASES_DIR.parent / "docs" / "studies.md").read_text()
+    assert f"    {header}\n" in page
+    assert "elapsed [s]" in header and header.endswith(",failure")
