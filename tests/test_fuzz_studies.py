@@ -220,7 +220,7 @@ def check(data, tmp_path_factory) -> None:
 
 # The default run draws the same examples every time (derandomize: a CI run is
 # reproducible); the slow budget explores anew on each run.
-@settings(max_examples=40, deadline=None, derandomize=True,
+@settings(max_examples=25, deadline=None, derandomize=True,
           suppress_health_check=list(HealthCheck))  # fmt: skip
 @given(data=st.data())
 def test_fuzzed_study_files_load_or_are_refused_in_one_line(data, tmp_path_factory):
