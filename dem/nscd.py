@@ -56,6 +56,7 @@ about 0.3 g Δt²: 3 µm at Δt = 1e-3 s, 0.3 mm at Δt = 1e-2 s (beyond the blo
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -178,6 +179,10 @@ class StepReport:
     violation : ε, the largest violation of the gap-shifted law max(0, −(u_n + s)) over the
         solved contacts [m/s]: this step deepened a middle gap by at most ε·Δt (see the
         module docstring's penetration bound)
+    sweep_time : wall time [s] the step spent in the Gauss–Seidel kernel (all its solves);
+        with ``iterations`` and ``solved`` it gives the cost of a contact-sweep, measured
+        from outside the kernel (benchmarks/bench_nscd.py)
+    sweep_cpu_time : the process's CPU time [s] over the same calls (all threads)
     """
 
     iterations: int
@@ -193,6 +198,8 @@ class StepReport:
     widened_skin: float = 0.0
     covered: bool = True
     violation: float = 0.0
+    sweep_time: float = 0.0
+    sweep_cpu_time: float = 0.0
 
 
 def punch_drive_velocity(scene: Scene, dt: float) -> float:
@@ -267,6 +274,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     previous_table = scene.candidates
     widened_skin = 0.0
     iterations = 0
+    sweep_time = sweep_cpu_time = 0.0
     for detection_round in range(1, MAX_DETECTION_ROUNDS + 1):
         table = detector.update(bodies, scene.walls, punch, table=previous_table)
         solution = _solve(
@@ -275,6 +283,8 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
             params.max_iterations - iterations,
         )  # fmt: skip
         iterations += solution.iterations
+        sweep_time += solution.sweep_time
+        sweep_cpu_time += solution.sweep_cpu_time
         travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
         if travel <= detector.coverage or detection_round == MAX_DETECTION_ROUNDS:
             break
@@ -317,6 +327,8 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
         widened_skin=widened_skin,
         covered=bool(travel <= detector.coverage),
         violation=solution.violation,
+        sweep_time=sweep_time,
+        sweep_cpu_time=sweep_cpu_time,
     )
 
 
@@ -336,6 +348,8 @@ class _Solution:
     residual: float
     violation: float
     pending: bool  # candidates closed by the solved velocities were left out (rounds spent)
+    sweep_time: float = 0.0  # wall [s] in the sweep kernel
+    sweep_cpu_time: float = 0.0  # process CPU [s] in the sweep kernel
 
 
 def _solve(
@@ -400,6 +414,7 @@ def _solve(
     # 6. NSGS, warm-started; then the active set grows by any unsolved candidate that the
     # solved velocities close, and the sweeps resume (rarely more than one round).
     iterations, residual, rounds, pending = 0, 0.0, 0, False
+    sweep_time = sweep_cpu_time = 0.0
     rows = np.flatnonzero(solved)
     warm = rows
     end_u_n = np.empty(n_all)
@@ -414,11 +429,14 @@ def _solve(
                 punch_inv_mass, sub_impulse,
             )  # fmt: skip
         sub_status[:] = table.status[rows]
+        wall, cpu = time.perf_counter(), time.process_time()
         sweeps, residual = _sweeps(
             params, scene, table, rows, arguments, w_n, w_t, shift, friction, inv_mass,
             inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, sub_impulse, sub_status,
             budget - iterations,
         )  # fmt: skip
+        sweep_time += time.perf_counter() - wall
+        sweep_cpu_time += time.process_time() - cpu
         iterations += sweeps
         impulse[rows] = sub_impulse
         status[rows] = sub_status
@@ -448,7 +466,7 @@ def _solve(
     violation = float(broken.max()) if broken.size else 0.0
     return _Solution(
         velocity, spin, punch_velocity, impulse, status, solved, end_u_n, frame,
-        int(iterations), float(residual), violation, pending,
+        int(iterations), float(residual), violation, pending, sweep_time, sweep_cpu_time,
     )  # fmt: skip
 
 
@@ -483,10 +501,15 @@ def _sweeps(
         inv_mass, inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, sub_impulse,
         sub_status,
     )  # fmt: skip
+    # None: the kernel's specialisations without the index array or the relaxation code
+    # (dem/_kernels/gauss_seidel.py: the default's loop, about 20 % cheaper a contact).
+    relaxation = None if params.relaxation == 1.0 else params.relaxation
     if not params.parallel:
         return gauss_seidel.sweep_until_change(
-            *common, order, params.symmetric, params.relaxation, params.tolerance, budget
+            *common, order, params.symmetric, relaxation, params.tolerance, budget
         )
+    if order is None:
+        order = np.arange(rows.size, dtype=np.int64)
     coloured = np.empty_like(order)
     colour_start = np.zeros(gauss_seidel.MAX_COLOURS + 2, dtype=np.int64)
     n_colours = gauss_seidel.colour_contacts(
@@ -494,17 +517,17 @@ def _sweeps(
         punch_inv_mass > 0.0, coloured, colour_start,
     )  # fmt: skip
     return gauss_seidel.sweep_coloured_until_change(
-        *common, coloured, colour_start, n_colours, params.symmetric, params.relaxation,
+        *common, coloured, colour_start, n_colours, params.symmetric, relaxation,
         params.tolerance, budget,
     )  # fmt: skip
 
 
-def _sweep_order(name: str, point: np.ndarray, gravity: np.ndarray) -> np.ndarray:
-    """The permutation of the solved contacts a sweep visits (NscdParameters.sweep_order)."""
-    n = point.shape[0]
+def _sweep_order(name: str, point: np.ndarray, gravity: np.ndarray) -> np.ndarray | None:
+    """The permutation of the solved contacts a sweep visits (NscdParameters.sweep_order);
+    None for the table's own order."""
     weight = float(np.linalg.norm(gravity))
     if name == "table" or weight == 0.0:
-        return np.arange(n, dtype=np.int64)
+        return None
     height = point @ (-np.asarray(gravity) / weight)
     # Stable: contacts at equal heights (a row on the floor) keep the table's order.
     order = np.argsort(height if name == "upward" else -height, kind="stable")

@@ -94,6 +94,30 @@ def test_ordered_symmetric_relaxed_sweeps_match_the_naive_twin(dim, symmetric, r
     assert np.all(imp[:, 0] >= 0) and np.all(norm_t <= friction * imp[:, 0] * (1 + 1e-12))
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_the_specialised_default_is_the_indexed_sweep_bitwise(dim, symmetric):
+    """order None and relaxation None (the default's contiguous loop without the relaxation
+    code) are the identity order at ω = 1, bit for bit: the same updates in the same order."""
+    problem = random_problem(dim, 9)
+    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
+     punch_velocity, shift, friction, impulse) = problem  # fmt: skip
+    frame, w_n, w_t = frames_of(
+        dim, kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia
+    )
+    results = []
+    for order, relaxation in ((np.arange(kind.size), 1.0), (None, None)):
+        state = [velocity.copy(), spin.copy(), punch_velocity.copy(), impulse.copy()]
+        status = np.zeros(kind.size, dtype=np.int64)
+        done = gauss_seidel.sweep_until_change(
+            kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius, inv_mass,
+            inv_inertia, 0.0, *state, status, order, symmetric, relaxation, 0.0, 5,
+        )  # fmt: skip
+        results.append([*state, status, np.array(done)])
+    for indexed, specialised in zip(*results, strict=True):
+        assert np.array_equal(indexed, specialised)
+
+
 def colouring(dim, seed):
     problem = random_problem(dim, seed)
     kind, candidate, antagonist = problem[:3]
