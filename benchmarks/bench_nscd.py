@@ -3,8 +3,10 @@
     python benchmarks/bench_nscd.py [--quick] [--repeats K] [--no-record]
 
 1. **Sweep cost**, in ns per contact per sweep, on settled beds: the flagship's committed
-   2D packed state (1000 particles) and a 3D bed deposited here from ``punch_3d``. The
-   sweeps are timed alone (fixed count: tolerance 0), median over repeats.
+   2D packed state (1000 particles) and a 3D bed deposited here from ``punch_3d``. Steps of
+   a fixed sweep count (a tolerance never met, the cap at 200), the time in the sweeps
+   as each step reports it (``StepReport.sweep_time``, ``sweep_cpu_time``: measured from
+   outside the kernel, no kernel swapped), wall and CPU, median over repeats.
 2. **Wall time per simulated second** at Δt = 10⁻³ s and the case's solver tolerance, of
    the 2D flagship (settling from the loose packing, then the punch) and of the 3D box of
    ``punch_3d`` (about 2000 spheres), each phase apart, with sweeps per step and contacts.
@@ -20,6 +22,7 @@ import statistics
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +31,6 @@ sys.path.insert(0, str(ROOT))
 from common import append_results, machine, markdown_table  # noqa: E402
 
 from cases import CASES_DIR, load_case  # noqa: E402
-from dem._kernels import gauss_seidel as kernels  # noqa: E402
 from dem.build import build_scene  # noqa: E402
 from dem.detection import Detector  # noqa: E402
 from dem.nscd import NscdParameters, nscd_step  # noqa: E402
@@ -47,37 +49,28 @@ def warm_up() -> float:
     return time.perf_counter() - started
 
 
-def sweep_cost(scene, repeats: int, sweeps: int = 200) -> tuple[float, int]:
-    """Median ns per contact per sweep on a settled scene, and the contact count."""
+def sweep_cost(scene, repeats: int, sweeps: int = 200) -> tuple[float, float, int]:
+    """Median ns per contact per sweep on a settled scene (wall, CPU), and the contact count.
+
+    Measured from outside the kernel: each step runs exactly ``sweeps`` sweeps (a tolerance
+    no sweep meets, the cap at ``sweeps``) and reports the time its solves spent in the
+    sweeps (:attr:`dem.nscd.StepReport.sweep_time`, ``sweep_cpu_time``)."""
     case_alert = 1e-4
     detector = Detector(scene.dim, scene.box, case_alert, 5e-4)
-    parameters = NscdParameters(
-        dt=1e-3, alert_distance=case_alert, tolerance=1e-4, drive_punch=False
-    )
+    settle = NscdParameters(dt=1e-3, alert_distance=case_alert, tolerance=1e-4, drive_punch=False)
     for _ in range(3):
-        nscd_step(scene, detector, parameters)
-    original = kernels.sweep_until_change
-    samples: list[float] = []
+        nscd_step(scene, detector, settle)
+    timed = replace(settle, tolerance=1e-300, max_iterations=sweeps)
+    walls: list[float] = []
+    cpus: list[float] = []
     contacts = 0
-
-    def timed(*arguments):
-        nonlocal contacts
-        arguments = list(arguments)
-        arguments[-2], arguments[-1] = 0.0, sweeps  # tolerance 0: exactly `sweeps` sweeps
-        started = time.perf_counter()
-        result = original(*arguments)
-        elapsed = time.perf_counter() - started
-        contacts = arguments[0].shape[0]
-        samples.append(elapsed / sweeps / max(contacts, 1) * 1e9)
-        return result
-
-    kernels.sweep_until_change = timed
-    try:
-        for _ in range(repeats):
-            nscd_step(scene, detector, parameters)
-    finally:
-        kernels.sweep_until_change = original
-    return statistics.median(samples), contacts
+    for _ in range(repeats):
+        report = nscd_step(scene, detector, timed)
+        contacts = report.solved
+        per = 1e9 / max(report.iterations, 1) / max(contacts, 1)
+        walls.append(report.sweep_time * per)
+        cpus.append(report.sweep_cpu_time * per)
+    return statistics.median(walls), statistics.median(cpus), contacts
 
 
 def phase_rows(case_name: str, overrides: list[str]) -> list[dict]:
@@ -126,9 +119,10 @@ def main() -> None:
 
     sweep_rows = []
     for label, simulation in (("2D", simulation_2d), ("3D", simulation_3d)):
-        ns, contacts = sweep_cost(simulation.scene, args.repeats)
+        wall, cpu, contacts = sweep_cost(simulation.scene, args.repeats)
         sweep_rows.append({"bed": label, "particles": simulation.scene.bodies.count, "contacts": contacts,
-                           "ns per contact per sweep (median)": ns})  # fmt: skip
+                           "wall ns per contact-sweep (median)": wall,
+                           "CPU ns per contact-sweep (median)": cpu})  # fmt: skip
     print(markdown_table(sweep_rows))
 
     if args.no_record:
@@ -139,9 +133,10 @@ def main() -> None:
         f"## NSCD mechanics (`benchmarks/bench_nscd.py{' --quick' if args.quick else ''}`), {date}",
         "",
         f"Machine: {machine()}. Sweep cost: median over {args.repeats} steps of",
-        "200 timed sweeps each (tolerance 0), on the bed left by the run below at rest under",
-        "the punch. Run rows: one run each (a deposition is not repeatable in seconds), the",
-        "case's defaults (Δt = 1e-3 s, tolerance 1e-4, cap 2000 sweeps), loose start.",
+        "200 sweeps each (the time the steps report in their sweeps), on the bed left by",
+        "the run below at rest under the punch. Run rows: one run each (a deposition is not",
+        "repeatable in seconds), the",
+        "case's defaults (Δt = 1e-3 s, tolerance 1e-4, cap 6000 sweeps a step), loose start.",
         f"Compile time of all kernels (warm-up, numba cache as found): {compile_seconds:.2f} s.",
         "",
         markdown_table(sweep_rows),
