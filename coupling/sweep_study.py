@@ -282,7 +282,9 @@ def _check_size(parameters: dict, combine: str, zipped: dict) -> None:
         return
     count = math.prod(size for _, size, _ in factors)
     where, _, value = max(factors, key=lambda factor: factor[1])
-    check_count(where, value, count, POINT_BYTES, "grid points")
+    # An integer beyond a float's range (twenty grids of 2⁶³ points) is infinitely many.
+    check_count(where, value, float(count) if count < 1e300 else math.inf, POINT_BYTES,
+                "grid points")  # fmt: skip
 
 
 def point_id(identity: dict) -> str:

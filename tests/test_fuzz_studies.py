@@ -109,6 +109,9 @@ def damages():
             st.just("metrics"), st.sampled_from(["value", "x", "status", "", "a.0"]), st.booleans()
         ),  # fmt: skip
         st.tuples(st.just("text"), st.sampled_from(["truncate", "bytes", "empty"]), st.none()),
+        # Many grids of huge num: a count beyond a float's range.
+        st.tuples(st.just("many"), st.integers(2, 25), st.just(2**63 - 1)),
+        st.tuples(st.just("many"), st.integers(2, 4), st.just(3)),  # at most 81 points
     )
 
 
@@ -135,6 +138,9 @@ def apply(tables: dict, damage) -> str | bytes | None:
     elif what == "metrics":
         metrics = study.get("metrics")
         study["metrics"] = [*metrics, key] if value and isinstance(metrics, list) else [key]
+    elif what == "many" and isinstance(tables.setdefault("parameters", {}), dict):
+        for k in range(key):
+            tables["parameters"][f"g{k}"] = {"start": 0, "stop": 1, "num": value}
     elif what == "text":
         text = toml_text(tables) or ""
         return {"truncate": text[: len(text) // 2], "bytes": text.encode() + b"\xff\xfe",

@@ -382,6 +382,14 @@ def test_a_grid_too_large_for_memory_is_refused_before_it_is_built(tmp_path, mon
         with pytest.raises(InputError) as caught:
             load_study(path)
     assert caught.value.field == "parameters.x" and "2e+12 grid points" in str(caught.value)
+    # Twenty grids of 2⁶³ points: an integer count no float holds (was an OverflowError).
+    path.write_text(
+        '[study]\nname = "big"\nkind = "function"\nfunction = "points.py:square"\n'
+        'metrics = ["value"]\n[parameters]\n'
+        + "".join(f"g{k} = {{ start = 0, stop = 1, num = {2**63 - 1} }}\n" for k in range(20))
+    )
+    with pytest.raises(InputError, match="inf grid points"):
+        load_study(path)
     # The estimate is the points × POINT_BYTES against the memory available: 1 MiB holds
     # 256 points of 4 KiB; 2 × 100 points fit, 2 × 200 do not.
     monkeypatch.setattr("cases.budget.available_memory", lambda: 2**20)
