@@ -27,7 +27,14 @@ from coupling.sweep_table import (
     write_text,
 )
 
-__all__ = ["SweepSummary", "prepare_out", "run_sweep", "shown"]
+__all__ = [
+    "MAX_WORKERS_PER_CORE",
+    "SweepSummary",
+    "check_scheduler",
+    "prepare_out",
+    "run_sweep",
+    "shown",
+]
 
 
 @dataclass
@@ -66,6 +73,14 @@ def run_sweep(
     echo : where progress lines go
     """
     study = study if isinstance(study, Study) else load_study(study)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    elif workers is not None and workers > MAX_WORKERS_PER_CORE * (os.cpu_count() or 1):
+        raise InputError(
+            "--workers", workers,
+            f"at most {MAX_WORKERS_PER_CORE} local worker processes a core "
+            f"({MAX_WORKERS_PER_CORE * (os.cpu_count() or 1)} here): a point uses a core",
+        )  # fmt: skip
     out = Path(out) if out is not None else Path("runs") / "sweeps" / study.name
     prepare_out(out, study)
     started = time.perf_counter()
@@ -148,6 +163,33 @@ def prepare_out(out: Path, study: Study) -> None:
         ) from None
 
 
+#: Local worker processes a core at most (``--workers``): the points are CPU-bound, so more
+#: than a few a core only start processes that wait.
+MAX_WORKERS_PER_CORE = 4
+
+
+def check_scheduler(address: str) -> None:
+    """Refuse a ``--scheduler`` that is no Dask address (``tcp://HOST:PORT``) before
+    anything is written.
+
+    Raises
+    ------
+    InputError
+        naming ``--scheduler``, the address and what was expected.
+    """
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+
+    try:
+        scheme, location = parse_address(address)
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as error:
+        raise InputError(
+            "--scheduler", address, f"not a Dask scheduler address like tcp://HOST:8786 ({error})"
+        ) from None
+
+
 def shown(path: Path) -> str:
     """A path as text that any terminal prints: an undecodable byte of a file name
     (``\\udcff`` from the command line) as its escape, not a UnicodeEncodeError."""
@@ -164,7 +206,8 @@ def _run_on_dask(specs, scheduler, workers, progress, finished) -> None:
 
     cluster = None
     if scheduler is None:
-        count = workers or os.cpu_count() or 1
+        # No more worker processes than points: each one costs a start of the workbench.
+        count = min(workers or os.cpu_count() or 1, len(specs))
         # spawn, not fork: numba's OpenMP layer is not fork-safe (module docstring).
         with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
             cluster = LocalCluster(
@@ -176,7 +219,11 @@ def _run_on_dask(specs, scheduler, workers, progress, finished) -> None:
             )
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler)
+        except (OSError, TimeoutError) as error:  # nothing listens there, or too slowly
+            cause = str(error).splitlines()[0] if str(error) else type(error).__name__
+            raise InputError("--scheduler", scheduler, f"cannot connect ({cause})") from None
     try:
         info = client.scheduler_info()
         progress.workers = max(1, sum(w.get("nthreads", 1) for w in info["workers"].values()))

@@ -466,3 +466,24 @@ def test_toml_dates_are_values_like_any_other(tmp_path):
     study = load_study(path)
     assert len({p.id for p in study.points}) == 2
     assert [p.id for p in load_study(path).points] == [p.id for p in study.points]
+
+
+def test_a_bad_scheduler_or_too_many_workers_is_one_line(tmp_path, capsys):
+    # `--scheduler nonsense` was a ValueError traceback, an address where nothing listens
+    # an OSError traceback after 30 s; `--workers 1000000` would start a million processes.
+    import dask
+
+    path = study_file(tmp_path)
+    for option in (["--scheduler", "nonsense"], ["--scheduler", "tcp://:x"],
+                   ["--workers", str(10**6)]):  # fmt: skip
+        out = tmp_path / "out"
+        assert main([str(path), *option, "--out", str(out)]) == EXIT_INPUT_ERROR
+        error = capsys.readouterr().err
+        assert error.count("\n") == 1 and f"{option[0]} = " in error, error
+        assert not out.exists()  # refused before anything is written
+    # Port 1 on this host: nothing listens (connect timeout shortened for the test).
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code = main([str(path), "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path / "o")])
+    error = capsys.readouterr().err
+    assert code == EXIT_INPUT_ERROR and error.count("\n") == 1 and "cannot connect" in error
+    assert calls(tmp_path) == []
