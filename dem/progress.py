@@ -43,7 +43,7 @@ from rich.errors import LiveError
 from rich.live import Live
 from rich.text import Text
 
-__all__ = ["Progress", "console", "format_seconds", "progress_logging_handler"]
+__all__ = ["BarSlot", "Progress", "console", "format_seconds", "progress_logging_handler"]
 
 _WIDTH = 12  # characters of the bar (the whole line fits in 80 columns)
 _REDRAW = 0.2  # s between two redraws requested by update()
@@ -177,6 +177,14 @@ class Progress:
         elapsed = now - self.started
         return (self.done - self.start) / elapsed if elapsed > 0 else None
 
+    def stepping_rate(self) -> float | None:
+        """The stepping rate [unit/s] once it is measured (samples after the first update
+        over at least a quarter second of wall time, module docstring), else None: never
+        the whole-elapsed fallback of :meth:`rate`, which counts the compilation."""
+        if not self._measured(time.perf_counter()):
+            return None
+        return self.rate()
+
     def _measured(self, now: float) -> bool:
         """Whether the stepping rate after the first update is measured (samples over at
         least _SAMPLE s of wall time)."""
@@ -269,3 +277,31 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class BarSlot:
+    """Where a run shows its one progress bar: opening a bar closes the one before, so two
+    loops' bars never compete for the line (a run's loops follow each other)."""
+
+    def __init__(self) -> None:
+        self.bar: Progress | None = None
+
+    def open(
+        self,
+        label: str,
+        total: float,
+        unit: str = "",
+        *,
+        may_stop_early: bool = False,
+        start: float = 0.0,
+    ) -> Progress:
+        """Close the bar shown, if any, and show a new :class:`Progress` (same arguments)."""
+        self.close()
+        self.bar = Progress(label, total, unit, may_stop_early=may_stop_early, start=start)
+        return self.bar
+
+    def close(self) -> None:
+        """Close the bar shown, if any."""
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None

@@ -3,6 +3,7 @@
 * :mod:`dem.run.simulation` — :class:`Simulation`: the stages and the step loop; its
   ``run()`` docstring is the order of a run;
 * :mod:`dem.run.writers` — steps.csv, heat.csv, state and VTU frames;
+* :mod:`dem.run.heat_steps` — a heat step with its guards, and the heat outputs;
 * :mod:`dem.run.guards` — blow-up and rest checks, functions of the scene, the step
   report and the limits;
 * :mod:`dem.run.forces` — the force average the frozen network is built under;

@@ -56,7 +56,9 @@ __all__ = [
     "needed_skin",
     "non_finite_temperature",
     "punch_arrived",
+    "raise_if_blown_up",
     "sustained_overlap",
+    "widen_skin",
     "write_failure",
 ]
 
@@ -317,6 +319,41 @@ def needed_skin(report: StepReport, threshold: float, alert_distance: float) -> 
     if not report.reach > REACH_LIMIT:
         return None
     return report.reach * threshold / REACH_LIMIT * 1.25 - alert_distance
+
+
+def widen_skin(detector, report: StepReport) -> tuple[float, float] | None:
+    """Widen ``detector``'s skin (:meth:`dem.detection.Detector.widen`, the same path the
+    step itself uses: its counters go on) when the step's reach calls for it
+    (:func:`needed_skin`). Returns (the fastest particle's travel in the step [m], the skin
+    before [m]) when it widened, else None."""
+    needed = needed_skin(report, detector.threshold, detector.alert_distance)
+    if needed is None:
+        return None
+    travel = 0.5 * report.reach * detector.threshold  # the fastest particle's step [m]
+    old = detector.skin
+    detector.widen(needed)
+    return travel, old
+
+
+def raise_if_blown_up(
+    scene: Scene,
+    report: StepReport,
+    limits: Limits,
+    snapshot: Scene,
+    phase: str,
+    write_last_good: Callable[[Scene], str],
+) -> None:
+    """RunError if the step just taken blew up (:func:`blow_up`), with ``snapshot``, the
+    state before the step, written as the last good state (``write_last_good(scene)``
+    returns where it went, for the message)."""
+    problem = blow_up(scene, report, limits)
+    if problem is None:
+        return
+    where = write_last_good(snapshot)
+    raise RunError(
+        f"blow-up in {phase} at step {scene.step} (t = {scene.time:.4g} s): {problem}; "
+        f"the last good state (step {snapshot.step}) is {where}"
+    )
 
 
 # ---------------------------------------------------------------------- rest

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 from cases.loader import Case
 from dem.nscd import NscdParameters, StepReport
+from dem.packing import core_packing_fraction
 from dem.run.phases import PhaseSummary
 from dem.scene import Scene
 
@@ -30,6 +31,18 @@ class RunMessages:
         self.warn = warn
         self.warned_unconverged = False
         self.warned_violation = False
+
+    def packing(self, summary: PhaseSummary, scene: Scene, friction_factor: float) -> None:
+        """The core packing fraction of the deposited bed, in the log and the phase's notes
+        (:func:`dem.packing.core_packing_fraction`); ``friction_factor``: the deposition's
+        ``run.deposition_friction_factor``."""
+        bodies = scene.bodies
+        fraction, points = core_packing_fraction(bodies.position, bodies.radius, scene.box)
+        note = f"core packing fraction {fraction:.4f} ({points} points, 2 diameters in)"
+        if friction_factor != 1.0:
+            note += f", deposited at {friction_factor:g} × friction"
+        summary.notes.append(note)
+        self.info("deposition: %s", note)
 
     def stages(self, case: Case, scene: Scene, plan: dict[str, bool], heat) -> None:
         """Which stages run, and why (``plan``: Simulation's stage plan, ``heat``: the heat

@@ -1,9 +1,10 @@
 """The run of a case: its stages and the loop that steps them.
 
 :class:`Simulation` owns the scene, the detector and the parts of one run — the writers
-(:mod:`dem.run.writers`), the guards (:mod:`dem.run.guards`), the force average of the
-frozen network (:mod:`dem.run.forces`), the checkpoints (:mod:`dem.run.checkpoint`), the
-stop on a signal (:mod:`dem.run.interrupt`) and its observers (:meth:`Simulation.add_observer`).
+(:mod:`dem.run.writers`), the heat steps and outputs (:mod:`dem.run.heat_steps`), the
+guards (:mod:`dem.run.guards`), the force average of the frozen network
+(:mod:`dem.run.forces`), the checkpoints (:mod:`dem.run.checkpoint`), the stop on a signal
+(:mod:`dem.run.interrupt`) and its observers (:meth:`Simulation.add_observer`).
 :meth:`Simulation.run`'s docstring is the order of a run; :meth:`Simulation.advance`'s the
 order of a mechanical step within it; :meth:`Simulation.resume` continues a run from its
 last checkpoint (``demfem run --resume``).
@@ -39,11 +40,12 @@ from dem.heating import HeatModel
 from dem.io.checkpoint import Checkpoint
 from dem.io.state import write_state
 from dem.nscd import NscdParameters, StepReport, nscd_step
-from dem.packing import core_packing_fraction, scaled_friction
-from dem.progress import Progress
+from dem.packing import scaled_friction
+from dem.progress import BarSlot
 from dem.run import checkpoint as checkpoints
 from dem.run import guards
 from dem.run.forces import ForceAverage
+from dem.run.heat_steps import HeatSteps
 from dem.run.interrupt import StopRequest, keep_interrupted_state
 from dem.run.messages import RunMessages
 from dem.run.observers import Observers
@@ -72,6 +74,7 @@ class Simulation:
     progress : where the run is (stage, loop, phase summaries, last report)
     forces : the force average the network is frozen under
     outputs : the heat outputs so far and their clock
+    heat_steps : the heat steps and outputs (:class:`dem.run.heat_steps.HeatSteps`), or None
     steps_log, heat_log, frames : the writers (:mod:`dem.run.writers`)
     checkpoint_every : wall time between periodic checkpoints [s] (0: none),
         ``run.checkpoint_every``
@@ -126,8 +129,11 @@ class Simulation:
             theta_scale=theta_scale(case) if case.heat.enabled else None,
         )  # fmt: skip
         self.heat = HeatModel(case, scene, self._info) if case.heat.enabled else None
-        self.forces = ForceAverage(case.heat.freeze_average_steps)
         self.outputs = HeatOutputs(case.heat.output_interval)
+        self.heat_steps = None if self.heat is None else HeatSteps(
+            scene, self.heat, self.outputs, self.heat_log, self.frames, self._frame, self._notify
+        )  # fmt: skip
+        self.forces = ForceAverage(case.heat.freeze_average_steps)
         self.progress = RunProgress()  # where the run is
         self.messages = RunMessages(self._info, self._warn)
         # Checkpoints, stopping, observers.
@@ -137,7 +143,7 @@ class Simulation:
         self._stop = StopRequest()
         self.idle: list[str] = []  # warnings of a scene with no physics (the summary's)
         self._clean = False  # True while at a clean point
-        self._bar: Progress | None = None
+        self._bars = BarSlot()  # the progress bar of the loop running
         self._observers = Observers()
         for observer in observers:
             self.add_observer(observer)
@@ -167,7 +173,7 @@ class Simulation:
         return self.progress.last_report
 
     @property
-    def heat_outputs(self) -> list[dict]:  # heat.csv rows with "temperature" (N,) [K]
+    def heat_outputs(self) -> list[dict]:  # heat.csv rows + "heat_time" [s], "temperature" [K]
         return self.outputs.rows
 
     @property
@@ -256,7 +262,7 @@ class Simulation:
             raise failure from None
         finally:
             self._stop.uninstall()
-            self._close_bar()
+            self._bars.close()
             self.close()
         return self.phases
 
@@ -291,7 +297,7 @@ class Simulation:
         if self._plan()["deposit"]:
             with scaled_friction(self.scene, run.deposition_friction_factor):
                 summary = self.advance("deposition", drive_punch=False, limit=run.deposition_time)
-            self._report_packing(summary)
+            self.messages.packing(summary, self.scene, run.deposition_friction_factor)
             if not summary.at_rest:
                 self._frame()
                 raise RunError(
@@ -303,17 +309,6 @@ class Simulation:
             if self.run_dir is not None:
                 write_state(self.run_dir.path / "packed.h5", self.scene)
         self._enter("punching")
-
-    def _report_packing(self, summary: PhaseSummary) -> None:
-        """The core packing fraction of the deposited bed, in the log and the phase's notes
-        (:func:`dem.packing.core_packing_fraction`)."""
-        bodies = self.scene.bodies
-        fraction, points = core_packing_fraction(bodies.position, bodies.radius, self.scene.box)
-        note = f"core packing fraction {fraction:.4f} ({points} points, 2 diameters in)"
-        if self.case.run.deposition_friction_factor != 1.0:
-            note += f", deposited at {self.case.run.deposition_friction_factor:g} × friction"
-        summary.notes.append(note)
-        self._info("deposition: %s", note)
 
     def _punching(self) -> None:
         plan, duration = self._plan(), self.case.run.duration
@@ -399,8 +394,8 @@ class Simulation:
         steps_before = summary.steps
         next_progress = started + run.progress_interval
         max_steps = math.ceil(limit / parameters.dt - 1e-9)
-        bar = self._open_bar(
-            name, limit, may_stop_early=until_rest, start=self.scene.time - loop.start_time
+        bar = self._bars.open(
+            name, limit, "s", may_stop_early=until_rest, start=self.scene.time - loop.start_time
         )
         for k in range(loop.done, max_steps):
             self._clean_point()
@@ -442,7 +437,7 @@ class Simulation:
             if until_rest and loop.calm_steps >= run.rest_steps:
                 summary.at_rest = True
                 break
-        self._close_bar()
+        self._bars.close()
         # Judged at rest whether or not the phase could stop there (a listed start runs its
         # full run.duration): the last run.rest_steps steps were calm.
         summary.at_rest = loop.calm_steps >= run.rest_steps
@@ -456,15 +451,9 @@ class Simulation:
         return summary
 
     def _check_blow_up(self, report: StepReport, snapshot: Scene, phase: str) -> None:
-        """RunError if the step blew up (:func:`dem.run.guards.blow_up`), with ``snapshot``,
-        the state before the step, written as the last good state."""
-        problem = guards.blow_up(self.scene, report, self.limits)
-        if problem is None:
-            return
-        where = self.frames.write_last_good(snapshot)
-        raise RunError(
-            f"blow-up in {phase} at step {self.scene.step} (t = {self.scene.time:.4g} s): {problem}; "
-            f"the last good state (step {snapshot.step}) is {where}"
+        # A method (not an inline call) so that the stress tests can record every step.
+        guards.raise_if_blown_up(
+            self.scene, report, self.limits, snapshot, phase, self.frames.write_last_good
         )
 
     def _warn_violation(self, report: StepReport) -> None:
@@ -473,16 +462,11 @@ class Simulation:
             self.messages.violation(self.scene.step, report, sustained, self.limits.max_overlap)
 
     def _widen_skin(self, report: StepReport) -> None:
-        """Widen the detector's skin when the step's reach calls for it (the same
-        :meth:`dem.detection.Detector.widen` the step itself uses: the counters go on)."""
-        detector = self.detector
-        needed = guards.needed_skin(report, detector.threshold, detector.alert_distance)
-        if needed is None:
-            return
-        travel = 0.5 * report.reach * detector.threshold  # the fastest particle's step [m]
-        old = detector.skin
-        detector.widen(needed)
-        self.messages.skin_raised(self.scene.step, travel, old, detector.skin)
+        """Widen the detector's skin when the step's reach calls for it
+        (:func:`dem.run.guards.widen_skin`), and say so."""
+        widened = guards.widen_skin(self.detector, report)
+        if widened is not None:
+            self.messages.skin_raised(self.scene.step, *widened, self.detector.skin)
 
     # ------------------------------------------------------------------ heat
     def heat_frozen(self, duration: float, dt: float | None = None) -> PhaseSummary:
@@ -495,7 +479,7 @@ class Simulation:
             self._notify("on_freeze", network)
         dt = self.case.heat.dt if dt is None else dt
         steps = math.ceil(duration / dt - 1e-9)
-        bar = self._open_bar("heating", duration, start=summary.simulated_time)
+        bar = self._bars.open("heating", duration, "s", start=summary.simulated_time)
         next_progress = time.perf_counter() + self.case.run.progress_interval
         for k in range(loop.done, steps):
             self._clean_point()
@@ -511,36 +495,14 @@ class Simulation:
             if now >= next_progress:
                 next_progress = now + self.case.run.progress_interval
                 self.messages.frozen_progress(summary, duration, steps, bar.eta_text())
-        self._close_bar()
+        self._bars.close()
         summary.wall_time = loop.wall_time()
         summary.at_rest = True
         self.messages.frozen_done(summary, dt)
         return summary
 
-    def _heat_step(
-        self, dt: float, normal_force: np.ndarray | None, snapshot: np.ndarray | None = None
-    ) -> None:
-        """One heat step of ``dt`` [s] (over this step's network under ``normal_force`` [N],
-        or the frozen one), then a heat output when one is due."""
-        before = self.scene.bodies.temperature.copy() if snapshot is None else snapshot
-        try:
-            self.heat.advance(dt, normal_force)
-        except FloatingPointError as error:
-            self.scene.bodies.temperature[:] = before
-            where = self.frames.write_last_good(self.scene)
-            raise RunError(
-                f"heat: {error} at t = {self.heat.stepper.time:.4g} s; the last good state is {where}"
-            ) from None
-        problem = guards.non_finite_temperature(self.scene.bodies.temperature)
-        if problem is not None:
-            self.scene.bodies.temperature[:] = before
-            where = self.frames.write_last_good(self.scene)
-            raise RunError(
-                f"heat: {problem} after the step to t = {self.heat.stepper.time:.4g} s; the last "
-                f"good state is {where}"
-            )
-        if self.outputs.due(self.heat.stepper.time):
-            self._heat_output()
+    def _heat_step(self, dt: float, normal_force, snapshot=None) -> None:
+        self.heat_steps.step(dt, normal_force, snapshot)  # a method: tests/test_robust.py
 
     def average_force(self) -> np.ndarray:
         """Mean normal contact force per candidate of the current table [N] over the
@@ -552,25 +514,7 @@ class Simulation:
     def start_heat_outputs(self) -> None:
         """Start the heating's outputs (heat.csv, :attr:`heat_outputs`, state and VTU
         frames): one now, then every ``heat.output_interval`` of heat time."""
-        self.outputs.start(self.heat.stepper.time, self.scene.time)
-        self.heat_log.open(self.heat.columns())
-        self._heat_output()
-
-    def _heat_output(self) -> None:
-        problem = guards.ledger_problem(self.heat.stepper.ledger)
-        if problem is not None:
-            where = self.frames.write_last_good(self.scene)
-            raise RunError(
-                f"heat: {problem} at t = {self.heat.stepper.time:.4g} s; the state is {where}"
-            )
-        # heat.csv on the run's clock (docs/state-format.md, One clock); the heat model's
-        # own clock, which the reservoir schedules follow, kept beside it in memory.
-        row = self.heat.row()
-        heat_time, row["time"] = row["time"], self.scene.time
-        self.heat_log.write(row)
-        entry = self.outputs.add(row, self.scene.bodies.temperature, heat_time)
-        self._frame(heat_output=True)
-        self._notify("on_heat_output", entry)
+        self.heat_steps.start_outputs()
 
     def _frame(self, heat_output: bool = False) -> None:
         """A state file and a VTU frame of the scene now (:meth:`FrameWriter.write`)."""
@@ -629,16 +573,14 @@ class Simulation:
     def _interrupted(self) -> None:
         """After a KeyboardInterrupt: save the state if at a clean point, seal the outputs,
         say where the run stopped and how to resume."""
-        self._close_bar()
-        if self.run_dir is None:
-            self._clean = False
-            return
+        self._bars.close()
         try:
-            self.frames.seal()
-            keep_interrupted_state(
-                self.run_dir, self._clean, self.write_checkpoint, self.messages.warn,
-                self.scene.time, self.scene.step, self.progress.where_text(),
-            )  # fmt: skip
+            if self.run_dir is not None:
+                self.frames.seal()
+                keep_interrupted_state(
+                    self.run_dir, self._clean, self.write_checkpoint, self.messages.warn,
+                    self.scene.time, self.scene.step, self.progress.where_text(),
+                )  # fmt: skip
         finally:
             self._clean = False
             self.close()
@@ -648,19 +590,7 @@ class Simulation:
         self.steps_log.seal()
         self.heat_log.seal()
 
-    # ------------------------------------------------------------------ progress and messages
-    def _open_bar(
-        self, label: str, total: float, may_stop_early: bool = False, start: float = 0.0
-    ) -> Progress:
-        self._close_bar()
-        self._bar = Progress(label, total, "s", may_stop_early=may_stop_early, start=start)
-        return self._bar
-
-    def _close_bar(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
-
+    # ------------------------------------------------------------------ messages
     def _info(self, message: str, *args) -> None:
         if self.log is not None:
             self.log.info(message, *args)
