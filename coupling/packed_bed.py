@@ -28,15 +28,19 @@ from __future__ import annotations
 
 import csv
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from dem.errors import InputError
+
 __all__ = ["bed_conductivity", "probe_figure", "probe_histories"]
 
 
-def probe_histories(run_dir: str | Path) -> dict:
-    """The region probes of a finished run (module docstring).
+def probe_histories(run_dir: str | Path, names: Sequence[str] | None = None) -> dict:
+    """The region probes of a finished run (module docstring): those named in ``names``
+    (in that order), or every region probe of the case.
 
     Returns
     -------
@@ -53,10 +57,15 @@ def probe_histories(run_dir: str | Path) -> dict:
     state = read_state(sorted((run_dir / "state").glob("state_*.h5"))[-1])
     position = state.bodies.position
     face = float(state.punch.face_height)
+    regions = {probe["name"]: probe for probe in case.heat.probes if "low" in probe}
+    wanted = list(regions) if names is None else list(names)
+    unknown = [name for name in wanted if name not in regions]
+    if unknown:
+        raise InputError(
+            "names", unknown, f"are not region probes of the run ({', '.join(regions)})"
+        )
     names, depth, counts = [], [], []
-    for probe in case.heat.probes:
-        if "low" not in probe:
-            continue  # a point probe: one particle, not a thermocouple's slab
+    for probe in (regions[name] for name in wanted):
         low, high = np.asarray(probe["low"]), np.asarray(probe["high"])
         inside = np.all((position >= low) & (position <= high), axis=1)
         names.append(probe["name"])
@@ -81,8 +90,9 @@ def probe_histories(run_dir: str | Path) -> dict:
             "state": state}  # fmt: skip
 
 
-def bed_conductivity(run_dir: str | Path) -> dict:
-    """The fitted conductivities of a packed-bed run beside ZBS (module docstring).
+def bed_conductivity(run_dir: str | Path, names: Sequence[str] | None = None) -> dict:
+    """The fitted conductivities of a packed-bed run beside ZBS (module docstring), from
+    the region probes ``names`` (default: all; probes at one depth twice make no fit).
 
     Returns
     -------
@@ -97,7 +107,7 @@ def bed_conductivity(run_dir: str | Path) -> dict:
     from dem.air import air_properties
     from dem.conductance import fit_below_probe, fit_semi_infinite
 
-    result = probe_histories(run_dir)
+    result = probe_histories(run_dir, names)
     case = result["case"]
     material = case.materials[case.particles.material]
     capacity = (1.0 - result["porosity"]) * material.density * material.heat_capacity
