@@ -187,3 +187,23 @@ def test_a_ci_runner_or_a_dumb_terminal_gets_no_bar(monkeypatch, variable, value
         bar.update(2)
         bar.update(4)
     assert stream.getvalue() == ""
+
+
+def test_the_stepping_rate_leaves_the_compilation_out(monkeypatch):
+    # The run log's "N steps/s" (dem.run.simulation.advance) takes the bar's stepping rate:
+    # on a clock of our own, a first step that compiles for 100 s, then steps of 10 ms.
+    # The stepping rate is 100 steps/s; the whole-elapsed rate would say about 1.
+    now = [0.0]
+    monkeypatch.setattr(dem.progress.time, "perf_counter", lambda: now[0])
+    progress = Progress("loop", 1000, "steps", stream=io.StringIO())
+    assert progress.stepping_rate() is None  # nothing done
+    now[0] = 100.0
+    progress.update(1)
+    assert progress.stepping_rate() is None  # one update: nothing measured yet
+    assert progress.rate() == pytest.approx(0.01)  # the fallback counts the compile
+    for k in range(2, 102):
+        now[0] += 0.01
+        progress.update(k)
+    # Exact on this clock: samples every 0.25 s of 1-step updates 10 ms apart; the latter
+    # half of the measured window holds whole steps only, so the rate is 100 to round-off.
+    assert progress.stepping_rate() == pytest.approx(100.0, rel=1e-9)

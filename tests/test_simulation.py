@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 
 import checkpoint_runs
 import numpy as np
@@ -162,6 +163,11 @@ def test_progress_lines_give_the_estimated_time_to_go(tmp_path):
     assert deposition and all("; ETA " in line for line in deposition)
     assert all("; ETA ≤" in line for line in deposition if not line.endswith("; ETA --"))
     assert heating and all("; ETA " in line and "≤" not in line for line in heating)
+    # The steps/s are the bar's stepping rate (the compilation left out): none before it is
+    # measured, a number after; the first 0.25 s of steps (about 100 at 2-3 ms a step)
+    # give no rate, and the smoke's 300-grain deposition takes a few hundred.
+    rates = [re.search(r"step \d+, (\S+) steps/s", line).group(1) for line in deposition]
+    assert rates[0] == "--" and rates[-1] != "--" and float(rates[-1]) > 0
 
 
 COLUMN = CASES_DIR / "column.toml"

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from cases.loader import Case
 from dem.nscd import NscdParameters, StepReport
 from dem.packing import core_packing_fraction
+from dem.progress import Progress
 from dem.run.phases import PhaseSummary
 from dem.scene import Scene
 
@@ -95,9 +96,14 @@ class RunMessages:
 
     def progress(
         self, name: str, scene: Scene, summary: PhaseSummary, report: StepReport,
-        specific_energy: float, rate: float, eta: str,
+        specific_energy: float, bar: Progress, dt: float,
     ) -> None:  # fmt: skip
-        """The periodic line of a mechanical phase."""
+        """The periodic line of a mechanical phase: its rate in steps/s is the progress
+        ``bar``'s stepping rate (:meth:`dem.progress.Progress.stepping_rate`, in simulated
+        s/s, over the step ``dt`` [s]), ``--`` until it is measured, so that the
+        compilation of the first steps is not counted; the bar's estimated time to go."""
+        rate = bar.stepping_rate()
+        eta = bar.eta_text()
         punch = scene.punch
         punch_text = (
             ""
@@ -105,8 +111,10 @@ class RunMessages:
             else f", punch face {punch.face_height:.5f} m, force {report.punch_force + 0.0:.3g} N"
         )
         self.info(
-            "%s: t = %.3f s, step %d, %.0f steps/s, %.0f sweeps/step, %d contacts, KE/m = %.2e J/kg%s; %s",
-            name, scene.time, scene.step, rate, summary.sweeps_per_step,
+            "%s: t = %.3f s, step %d, %s steps/s, %.0f sweeps/step, %d loaded contacts, "
+            "KE/m = %.2e J/kg%s; %s",
+            name, scene.time, scene.step, "--" if rate is None else f"{rate / dt:.0f}",
+            summary.sweeps_per_step,
             report.contacts, specific_energy, punch_text, eta,
         )  # fmt: skip
 
@@ -119,10 +127,14 @@ class RunMessages:
             "at rest" if summary.at_rest else "NOT at rest",
         )  # fmt: skip
 
-    def frozen_progress(self, summary: PhaseSummary, duration: float, steps: int, eta: str) -> None:
+    def frozen_progress(
+        self, summary: PhaseSummary, duration: float, steps: int, bar: Progress, time: float
+    ) -> None:
+        """The periodic line of the frozen heating (``time``: the run's [s]; ``bar``: its
+        progress bar, for the estimated time to go)."""
         self.info(
-            "heating (frozen): t = %.4g s of %.4g s, step %d of %d; %s",
-            summary.simulated_time, duration, summary.steps, steps, eta,
+            "heating (frozen): t = %.6g s, %.4g s of %.4g s, step %d of %d; %s",
+            time, summary.simulated_time, duration, summary.steps, steps, bar.eta_text(),
         )  # fmt: skip
 
     def frozen_done(self, summary: PhaseSummary, dt: float) -> None:

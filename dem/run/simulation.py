@@ -391,7 +391,6 @@ class Simulation:
         parameters = NscdParameters(**{**vars(self.parameters), "drive_punch": drive_punch})
         run = self.case.run
         started = time.perf_counter()
-        steps_before = summary.steps
         next_progress = started + run.progress_interval
         max_steps = math.ceil(limit / parameters.dt - 1e-9)
         bar = self._bars.open(
@@ -430,9 +429,8 @@ class Simulation:
             now = time.perf_counter()
             if now >= next_progress:
                 next_progress = now + run.progress_interval
-                rate = (summary.steps - steps_before) / (now - started)
                 self.messages.progress(
-                    name, self.scene, summary, report, specific_energy, rate, bar.eta_text()
+                    name, self.scene, summary, report, specific_energy, bar, parameters.dt
                 )
             if until_rest and loop.calm_steps >= run.rest_steps:
                 summary.at_rest = True
@@ -494,7 +492,7 @@ class Simulation:
             now = time.perf_counter()
             if now >= next_progress:
                 next_progress = now + self.case.run.progress_interval
-                self.messages.frozen_progress(summary, duration, steps, bar.eta_text())
+                self.messages.frozen_progress(summary, duration, steps, bar, self.scene.time)
         self._bars.close()
         summary.wall_time = loop.wall_time()
         summary.at_rest = True
