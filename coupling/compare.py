@@ -49,7 +49,8 @@ whole domain and over the heated zone (θ > 0.01 in either model):
 
 Also reported, per output time and final: the scale-separation numbers (``regime``: ℓ/d of
 both models, √(K/h_a)/d, w/d, w/ℓ, the heated count, the contact Biot number), θ histories at
-the DEM's probe particles, the punch's heat flow and the heat it delivered in both models,
+the DEM's probe particles and of its region probes (``regions``: a slab's mean, the FEM's
+over the same centres), the punch's heat flow and the heat it delivered in both models,
 both ledgers, radiation against convection at the punch temperature, and the verdict
 (:func:`coupling.verdict.verdict`: pass, fail, or outside the continuum's range).
 
@@ -203,6 +204,7 @@ def compare(
     metrics["probes"]["names"] = probe_names
     metrics["probes"]["particles"] = [int(simulation.heat.probes[n]) for n in probe_names]
     metrics["probes"]["positions"] = probe_points.tolist()
+    metrics["regions"] = _regions(case, simulation, marched)
     metrics["boundaries"] = model["boundaries"]
     metrics["conductivity"] = model["conductivity"]
     for body in model["bodies"]:  # a punch with a heat capacity: both models' temperatures
@@ -236,6 +238,32 @@ def compare(
     if run_dir is not None:
         _write(run_dir, problem, marched, metrics, frozen.scene.time, cold, hot)
     return result
+
+
+def _regions(case, simulation, marched) -> dict:
+    """θ of the case's region probes (``[[heat.probes]]`` with ``low``/``high``, a
+    thermocouple's slab) in both models at every output: the DEM's as heat.csv has it (the
+    mean of the region's particles), the FEM's the mean of its θ at the same centres (those
+    inside the mesh)."""
+    cold, hot = case.particles.temperature, case.punch.temperature
+    names = list(simulation.heat.regions)
+    fem = []
+    for name in names:
+        index = simulation.heat.regions[name]
+        values = marched.fem_theta[:, index]
+        inside = np.isfinite(values)
+        # A region whose centres are all outside the mesh has no FEM value (None, not NaN).
+        fem.append([float(row[ok].mean()) if ok.any() else None
+                    for row, ok in zip(values, inside, strict=True)])  # fmt: skip
+    return {
+        "names": names,
+        "particles": [int(simulation.heat.regions[n].size) for n in names],
+        "dem_theta": [
+            [float(theta(row[f"T_{n}"], cold, hot)) for n in names]
+            for row in simulation.heat_outputs
+        ],
+        "fem_theta": [list(column) for column in zip(*fem, strict=True)] if names else [],
+    }
 
 
 # ------------------------------------------------------------------ what can be compared

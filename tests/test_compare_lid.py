@@ -93,6 +93,27 @@ def test_the_continuum_of_a_lattice_under_a_lid_matches_the_dem(lid):
         assert abs(ledger["residual"]) < 1e-8 * ledger["terms"]["punch"]
 
 
+def test_a_region_probe_is_compared_as_the_mean_of_its_particles(lid):
+    # The case's slab (rows 14 and 15, 20 spheres): the DEM's θ is heat.csv's region mean,
+    # the FEM's the mean of its θ at the same centres; both equal the means of the
+    # centre-by-centre fields to round-off, and agree as the axis probes do.
+    import numpy as np
+
+    _, dem, contacts, _ = lid
+    position = dem.frozen.scene.bodies.position
+    inside = np.flatnonzero((position[:, 1] >= 0.028) & (position[:, 1] <= 0.032))
+    regions = contacts.metrics["regions"]
+    assert regions["names"] == ["slab_5d"] and regions["particles"] == [inside.size] == [20]
+    # abs: θ = (T − T₀)/ΔT from temperatures near 293 K rounds at ε·293/80 ≈ 1e-15 per value.
+    for k in range(len(contacts.times)):
+        dem_mean = contacts.dem_theta[k, inside].mean()
+        assert regions["dem_theta"][k][0] == pytest.approx(dem_mean, rel=1e-12, abs=1e-14)
+        fem_mean = np.nanmean(contacts.fem_theta[k, inside])
+        assert regions["fem_theta"][k][0] == pytest.approx(fem_mean, rel=1e-12, abs=1e-14)
+    # The slab 5 d down at the end: within 0.03 (the axis probe at 5 d: 0.387 against 0.411).
+    assert abs(regions["dem_theta"][-1][0] - regions["fem_theta"][-1][0]) < 0.03
+
+
 def test_held_particles_are_not_compared_even_when_every_check_passes(tmp_path, capsys):
     # One corner particle of the floor held at the bed's 20 °C: far from the lid, it changes
     # nothing the checks see (both pass as they stand), but the continuum has no reservoir
