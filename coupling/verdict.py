@@ -281,6 +281,8 @@ def verdict(metrics: dict, case: Case) -> dict:
     reason = not_compared(metrics)
     if reason is not None:
         outcome = "outside"
+        if regime is not None:  # the regime's numbers stand; what they mean here does not
+            regime = {**regime, "meaning": f"{reason}: the checks decide nothing"}
         head, _, why = reason.partition(": ")
         summary = (
             f"{head.upper()} — {why}; the {len(checks)} checks "

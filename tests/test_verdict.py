@@ -215,6 +215,8 @@ def test_held_particles_and_scenes_without_physics_are_not_compared(case):
     assert held["summary"].startswith("NOT COMPARED — held particles (3 held")
     assert "checks (pass as they stand) decide nothing" in held["summary"]
     assert "nothing to be compared" in held["meaning"]
+    # The regime's numbers stand; its meaning line (the console prints it) says why not.
+    assert held["regime"]["inside"] and held["regime"]["meaning"].startswith("not compared")
     assert exit_code(held["outcome"], strict=True) == EXIT_OUTSIDE
     assert "decides nothing: not comparable" in check_lines(held)[0]
     # No heat in, with the run's own warning as the why.
