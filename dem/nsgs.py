@@ -181,7 +181,10 @@ def solve(
         of the sweeps on most problems but then ``RockPile_tob1`` stalls. Over-relaxed
         iterates may leave the cone; the error is measured on them all the same.
     check_every : int
-        Measure the error every this many sweeps (each check costs about one sweep).
+        Measure the error every this many sweeps. 1 (default): each check is fused into
+        the next sweep's pass over W (the same error, at an extra multiply-add a matrix
+        entry; :func:`dem._kernels.nsgs.sweep_until_natural_map`); more: a separate pass
+        over W every ``check_every`` sweeps.
     local_max_iter : int
         Cap on the predictor–corrector iterations of one local slip solve.
 

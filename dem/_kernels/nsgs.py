@@ -17,11 +17,9 @@ from numba import njit
 from dem._config import JIT
 from dem._kernels.coulomb import (
     bipotential_local_iteration,
-    project_coulomb,
     solve_2d_exact,
     solve_block,
     solve_diagonal_exact,
-    tangential_norm,
 )
 
 __all__ = [
@@ -85,17 +83,45 @@ def natural_map_error(
         for p in range(indptr[row], indptr[row + 1]):
             total += data[p] * r[indices[p]]
         u[row] = total
+    return _natural_map_residual(mu, dim, r, u, work)
+
+
+@njit(**JIT)
+def _natural_map_residual(
+    mu: np.ndarray, dim: int, r: np.ndarray, u: np.ndarray, work: np.ndarray
+) -> tuple[float, float, float]:
+    """(‖F(r)‖₂, ‖r‖₂, ‖u‖₂) of :func:`natural_map_error` for a ``u`` = W r + q given."""
     residual = 0.0
     norm_r = 0.0
     norm_u = 0.0
-    for alpha in range(n_rows // dim):
+    # Scalar code, no slices nor calls with array arguments a contact (each costs a
+    # reference count): project_coulomb and tangential_norm written out, the same
+    # operations in the same order.
+    for alpha in range(u.shape[0] // dim):
         start = alpha * dim
-        local_u = u[start : start + dim]
-        slide = mu[alpha] * tangential_norm(local_u)
-        work[0] = r[start] - (u[start] + slide)
+        squares = 0.0
+        for k in range(1, dim):
+            squares += u[start + k] * u[start + k]
+        m = mu[alpha]
+        slide = m * math.sqrt(squares)
+        tau_n = r[start] - (u[start] + slide)
+        work[0] = tau_n
+        squares = 0.0
         for k in range(1, dim):
             work[k] = r[start + k] - u[start + k]
-        project_coulomb(work, mu[alpha], work)
+            squares += work[k] * work[k]
+        norm_t = math.sqrt(squares)
+        if tau_n >= 0.0 and norm_t <= m * tau_n:
+            pass  # inside the cone: proj = τ
+        elif m * norm_t <= -tau_n:
+            for k in range(dim):
+                work[k] = 0.0
+        else:
+            r_n = (tau_n + m * norm_t) / (1.0 + m * m)
+            scale = m * r_n / norm_t
+            work[0] = r_n
+            for k in range(1, dim):
+                work[k] = scale * work[k]
         for k in range(dim):
             difference = r[start + k] - work[k]
             residual += difference * difference
@@ -148,7 +174,18 @@ def sweep_until_natural_map(
 
     Every ``check_every`` sweeps, and after the last one, the relative error
     ‖F(r)‖ / max(‖q‖, ‖r‖, ‖u‖) (:func:`natural_map_error`) is measured with u = W r + q
-    recomputed; the loop stops when it is ≤ ``tolerance``. ``r`` (d·nc,) holds the start
+    recomputed; the loop stops when it is ≤ ``tolerance``.
+
+    **Fused check** (``check_every`` = 1): sweep k + 1 walks every row of W anyway, so it
+    also sums u = W r^k + q from a copy of r^k (the same products in the same order as
+    :func:`natural_map_error`: bitwise the same u and error); when that error is ≤
+    ``tolerance`` the loop returns r^k (the copy) and counts k sweeps, the (k + 1)-th
+    sweep's work discarded. A check then costs an extra multiply-add a matrix entry and
+    a copy of r instead of a second pass over W (measured: the separate check was ~45 %
+    of a solve on the five largest bundled problems). The local tolerance of a sweep then
+    follows the error of the iterate two sweeps back (one sweep later than with separate
+    checks): 3D iterated local solves stop at slightly other points, the closed forms
+    (2D and diagonal blocks) are unaffected. ``r`` (d·nc,) holds the start
     and receives the result, ``u`` receives W r + q at the last check; ``blocks`` is
     (nc, d, d) from :func:`diagonal_blocks`. ``start_error`` is the relative error of the
     starting r (it sets the first local tolerance).
@@ -164,21 +201,34 @@ def sweep_until_natural_map(
     r_new = np.empty(dim)
     work_u = np.empty(dim)
     work_tau = np.empty(dim)
+    fused = check_every == 1
+    r_old = np.empty(r.shape[0] if fused else 0)
     error = start_error
     capped = 0
     for sweep in range(1, n_sweeps + 1):
         # Local solves need not be tighter than the global error reached so far (the next
         # sweep restarts them from where they stopped); 1e-2 keeps early sweeps sensible.
         local_tol = local_tolerance * min(max(error, tolerance), 1e-2)
+        if fused:
+            r_old[:] = r
         for alpha in range(n_contacts):
             start = alpha * dim
             for k in range(dim):
                 row = start + k
                 total = q[row]
-                for p in range(indptr[row], indptr[row + 1]):
-                    column = indices[p]
-                    if column < start or column >= start + dim:
-                        total += data[p] * r[column]
+                if fused:
+                    full = q[row]
+                    for p in range(indptr[row], indptr[row + 1]):
+                        column = indices[p]
+                        full += data[p] * r_old[column]
+                        if column < start or column >= start + dim:
+                            total += data[p] * r[column]
+                    u[row] = full
+                else:
+                    for p in range(indptr[row], indptr[row + 1]):
+                        column = indices[p]
+                        if column < start or column >= start + dim:
+                            total += data[p] * r[column]
                 b[k] = total
             for k in range(dim):
                 r_new[k] = r[start + k]
@@ -221,7 +271,14 @@ def sweep_until_natural_map(
             else:
                 for k in range(dim):
                     r[start + k] = r_new[k]
-        if sweep % check_every == 0 or sweep == n_sweeps:
+        if fused and sweep > 1:  # sweep 1 summed u of the start, whose error is known
+            residual, norm_r, norm_u = _natural_map_residual(mu, dim, r_old, u, work_tau)
+            scale = max(norm_q, max(norm_r, norm_u))
+            error = residual / scale if scale > 2.220446049250313e-16 else residual
+            if error <= tolerance:
+                r[:] = r_old  # the checked iterate, r^(sweep−1); u is its W r + q
+                return sweep - 1, error, capped
+        if (not fused and sweep % check_every == 0) or sweep == n_sweeps:
             residual, norm_r, norm_u = natural_map_error(
                 indptr, indices, data, q, mu, dim, r, u, work_tau
             )
