@@ -112,7 +112,7 @@ def permuted(problem: Problem, order: str) -> Problem:
 def workbench(problem: Problem, variant: str, tol: float, cap: int, repeats: int) -> dict:
     options, rho_factor, iterated, order = VARIANTS[variant]
     target = permuted(problem, order)
-    times = []
+    times, cpus = [], []
     with local_setup(rho_factor, iterated):
         # Validation and local set-up once, outside the timer, as Siconos's conversion to
         # its block storage is outside its (dem.nsgs.prepare; its time is reported apart).
@@ -120,14 +120,15 @@ def workbench(problem: Problem, variant: str, tol: float, cap: int, repeats: int
         prepared = nsgs.prepare(target)
         setup = time.perf_counter() - started
         for _ in range(repeats):
-            started = time.perf_counter()
+            started, cpu = time.perf_counter(), time.process_time()
             solution = nsgs.solve(prepared, tol=tol, max_iter=cap, **options)
             times.append(time.perf_counter() - started)
+            cpus.append(time.process_time() - cpu)
             if times[-1] > LONG:
                 break  # a long solve is timed once: the noise is a small part of it
     return {"sweeps": solution.iterations, "error": solution.error,
             "solved": solution.converged, "time": statistics.median(times),
-            "setup": setup}  # fmt: skip
+            "cpu": statistics.median(cpus), "setup": setup}  # fmt: skip
 
 
 def siconos(paths: list[Path], tol: float, cap: int, repeats: int) -> dict | str:
@@ -161,7 +162,8 @@ def siconos(paths: list[Path], tol: float, cap: int, repeats: int) -> dict | str
             error = nsgs.relative_error(problems[row["name"]], r)
             rows[row["name"]] = {"sweeps": row["iterations"], "error": error,
                                  "siconos error": row["error"], "solved": error <= tol * 1.0001,
-                                 "time": row["time"], "info": row["info"]}  # fmt: skip
+                                 "time": row["time"], "cpu": row.get("cpu", float("nan")),
+                                 "info": row["info"]}  # fmt: skip
         return rows
     finally:
         shutil.rmtree(folder, ignore_errors=True)
@@ -307,11 +309,20 @@ def main(argv: list[str] | None = None) -> int:
             )
             ratios.append(f"- tolerance {tol:g}: median workbench/Siconos time {np.median(values):.2f} "
                           f"over the {len(shared)} problems both solve; five largest: {big}")  # fmt: skip
+            # CPU time beside the wall time: the machine is shared, the wall time waits for
+            # a core; both solvers are single-threaded.
+            cpu = [by[(n, "default")]["cpu"] / by[(n, "Siconos NSGS")]["cpu"] for n in shared]
+            big_cpu = "; ".join(
+                f"{name} {by[(name, 'default')]['cpu'] / by[(name, 'Siconos NSGS')]['cpu']:.2f}"
+                for _, name in largest
+            )
+            ratios.append(f"- tolerance {tol:g}, CPU time: median workbench/Siconos {np.median(cpu):.2f}; "
+                          f"five largest: {big_cpu}")  # fmt: skip
     detail = []
     for r in rows:
         detail.append({"problem": r["problem"], "tol": r["tol"], "solver": r["solver"],
                        "sweeps": r["sweeps"], "error": r["error"], "solved": r["solved"],
-                       "time [ms]": r["time"] * 1e3,
+                       "time [ms]": r["time"] * 1e3, "CPU [ms]": r.get("cpu", float("nan")) * 1e3,
                        "setup [ms]": r.get("setup", float("nan")) * 1e3})  # fmt: skip
     text = [
         "", f"## FCLIB performance profile (`benchmarks/bench_fclib_profile.py --size {args.size}`), {date}",

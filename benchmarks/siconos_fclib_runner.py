@@ -8,8 +8,8 @@ indices, indptr of W, q, mu) and runs this script. For each problem it solves u 
 with Coulomb friction (W in Siconos's sparse-block storage) by ``fc3d_driver`` /
 ``fc2d_driver`` and NSGS with Siconos's default options but the tolerance and the
 iteration cap, from r = 0, ``REPEATS`` times; it prints
-one JSON line (name, iterations, Siconos's own error, driver info, median wall time of the
-driver call [s]) and saves the reaction to ``FOLDER/NAME.r.npy`` so that the caller can
+one JSON line (name, iterations, Siconos's own error, driver info, median wall and CPU
+time of the driver call [s]) and saves the reaction to ``FOLDER/NAME.r.npy`` so that the caller can
 measure its error with the workbench's definition.
 """
 
@@ -43,16 +43,17 @@ def main() -> None:
         problem = sn.FrictionContactProblem(dim, matrix, data["q"].copy(), data["mu"].copy())
         solver = sn.SICONOS_FRICTION_3D_NSGS if dim == 3 else sn.SICONOS_FRICTION_2D_NSGS
         driver = sn.fc3d_driver if dim == 3 else sn.fc2d_driver
-        times = []
+        times, cpus = [], []
         for _ in range(repeats):
             options = sn.SolverOptions(solver)
             options.iparam[sn.SICONOS_IPARAM_MAX_ITER] = max_iter
             options.dparam[sn.SICONOS_DPARAM_TOL] = tol
             r = np.zeros(m)
             u = np.zeros(m)
-            started = time.perf_counter()
+            started, cpu = time.perf_counter(), time.process_time()
             info = driver(problem, r, u, options)
             times.append(time.perf_counter() - started)
+            cpus.append(time.process_time() - cpu)
             if times[-1] > 1.0:
                 break  # timed once, as the workbench's long solves (bench_fclib_profile.LONG)
         np.save(folder / f"{path.stem}.r.npy", r)
@@ -64,6 +65,7 @@ def main() -> None:
                     "error": float(options.dparam[sn.SICONOS_DPARAM_RESIDU]),
                     "info": int(info),
                     "time": statistics.median(times),
+                    "cpu": statistics.median(cpus),
                 }
             ),
             flush=True,
