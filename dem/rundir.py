@@ -40,6 +40,7 @@ from importlib import metadata
 from pathlib import Path
 
 from cases.loader import Case, write_case
+from cases.names import check_name  # re-exported: the rule has one home (cases/names.py)
 from dem.errors import InputError
 
 __all__ = [
@@ -120,26 +121,6 @@ def new_run_id() -> str:
     """A fresh run id: the UTC time to the second and 8 random hex digits
     (``20261217T080142Z-3f9a0c1e``); two runs started in the same second still differ."""
     return f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{secrets.token_hex(4)}"
-
-
-def check_name(field: str, name: object) -> str:
-    """A name that becomes a path component (a case or study name): refused, with one
-    line, when it is empty, holds a path separator or a NUL, is ``.`` or ``..`` or starts
-    with a dot, or is absolute.
-
-    Raises
-    ------
-    InputError
-        naming ``field``, the value and what was expected.
-    """
-    if not isinstance(name, str) or not name:
-        raise InputError(field, name, "expected a non-empty name")
-    separators = {"/", "\\", "\0"} | ({os.sep, os.altsep} - {None})
-    if any(s in name for s in separators) or name.startswith(".") or Path(name).is_absolute():
-        raise InputError(
-            field, name, "must be a plain name (no path separator, no leading dot, not '..')"
-        )
-    return name
 
 
 def _iso(seconds: float) -> str:

@@ -81,7 +81,8 @@ def test_a_checkpoint_with_an_unsorted_table_is_refused(tmp_path):
 def test_a_directory_as_the_packed_state_is_named_a_directory(tmp_path, capsys):
     # Finding 10: it was "no such file".
     code, err = run_cli(["case", FLAGSHIP, "--set", f"particles.packed_state={tmp_path}"], capsys)
-    assert code == 0  # the case alone does not read the state
+    # `demfem case` builds the scene as `demfem run` does (both refuse the same inputs)
+    assert code == 3 and "is a directory, not a state file" in err
     code, err = run_cli(
         ["run", FLAGSHIP, "--out", tmp_path / "r", "--set", f"particles.packed_state={tmp_path}"],
         capsys,
