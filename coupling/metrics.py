@@ -252,6 +252,7 @@ def units_table(dim: int) -> dict[str, str]:
     capacity = "J/(K·m²)" if dim == 2 else "J/(K·m³)"
     return {
         "times": "s",
+        "heating_start": "s (the run's time the heating window starts at)",
         "*.time": "s",
         "per_time.*": "1 (θ errors)",
         "final.*": "1 (θ errors)",

@@ -227,13 +227,18 @@ def march(
     times, dem, fem, fem_nodal, dem_nodal, fem_probes = [], [], [], [], [], []
     result = Marched(np.zeros(0), np.zeros(0), np.zeros(0), None, None, None)
     with Progress("FEM", heat_times[-1] - start, "s") as progress:
+        before = [solver.time]
+
+        def after_step(solver) -> None:  # the step just taken: to the bodies, to the bar
+            for body in bodies:
+                body.after_step(solver.rates, solver.time - before[0])
+            before[0] = solver.time
+            progress.update(solver.time - start)
+
         for row, target in zip(outputs, heat_times, strict=True):
-            while solver.time < target - 1e-9:
-                before = solver.time
-                solver.step()
-                for body in bodies:
-                    body.after_step(solver.rates, solver.time - before)
-                progress.update(solver.time - start)
+            # Steps of the DEM's Δt to the output exactly (the DEM's steps land on it, so
+            # these are the same steps; fem_reference.TransientSolver.advance).
+            solver.advance(target, after_step)
             dem_row = theta(row["temperature"], cold, hot)
             times.append(target - start)
             dem.append(dem_row)
