@@ -548,10 +548,19 @@ def test_the_state_modules_split_keeps_the_old_import_paths():
         assert module.__doc__ and all(hasattr(module, name) for name in module.__all__)
         assert len(inspect.getsource(module).splitlines()) < 600, module.__name__
     assert importlib.import_module("dem.io").read_state is state.read_state
-    # The datasets without a value check are the ones that had none before the move: a
-    # bool flag, two lists of names, the antagonist (checked against its kind in
-    # check_values) and the punch's surface reference.
+    # The datasets without a value check: a
+    # bool flag, two lists of names and the antagonist (checked against its kind in
+    # check_values).
     keys = {f"{group}/{name}" for group, rows in SCHEMA.items() for name, *_ in rows}
-    unchecked = {"bodies/fixed", "materials/name", "walls/names", "candidates/antagonist",
-                 "punch/surface_reference"}  # fmt: skip
+    unchecked = {"bodies/fixed", "materials/name", "walls/names", "candidates/antagonist"}
     assert keys - set(state.VALUE_CHECKS) == unchecked
+
+
+def test_a_nan_surface_reference_is_refused_naming_the_dataset(tmp_path):
+    # The punch's drive depth is measured from it: a NaN there would set a NaN target.
+    path = tmp_path / "state.h5"
+    write_state(path, make_scene(2, n=9))
+    _edit(path, lambda f: f["punch/surface_reference"].__setitem__((), np.nan))
+    with pytest.raises(InputError, match="punch/surface_reference") as info:
+        read_state(path)
+    assert str(path) in info.value.field

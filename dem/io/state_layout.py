@@ -199,6 +199,7 @@ VALUE_CHECKS: dict[str, object] = {
     "punch/material": _index("M"),
     "punch/temperature": _finite(0.0, strict=True),
     "punch/mass": _finite(0.0, strict=True, allow_inf=True),
+    "punch/surface_reference": _finite(),  # the settled bed's top: the drive's depth from it
     "punch/drive_mode": _codes(DRIVE_VELOCITY, DRIVE_FORCE),
     "punch/drive_speed": _finite(),
     "punch/drive_depth": _finite(),
