@@ -69,9 +69,6 @@ VARIANTS = {
     "upward+parallel": {"sweep_order": "upward", "parallel": True},
     "tolerance 3e-4": {"tolerance": 3e-4},
     "symmetric, tolerance 3e-4": {"symmetric": True, "tolerance": 3e-4},
-    "anderson 5": {"anderson": 5},
-    "anderson 10": {"anderson": 10},
-    "anderson 20": {"anderson": 20},
 }
 #: What `demfem bench` runs (the others by --variants).
 DEFAULT_VARIANTS = ("baseline", "upward", "symmetric", "omega 1.3", "tolerance 3e-4")

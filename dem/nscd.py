@@ -61,7 +61,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dem import anderson
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL, CandidateTable
@@ -115,9 +114,6 @@ class NscdParameters:
     parallel : sweep the contacts by colours in parallel (no two contacts of a colour
         share a body; dem/_kernels/gauss_seidel.py): a Gauss–Seidel sweep in colour-major
         order, bitwise the same on any number of threads
-    anderson : Anderson acceleration of the sweeps from the last ``anderson`` iterates
-        (dem/anderson.py: an extrapolation every dem.anderson.PERIOD sweeps, projected on
-        the cones); 0 (default): plain Gauss–Seidel. Serial sweeps only
     """
 
     dt: float
@@ -131,7 +127,6 @@ class NscdParameters:
     symmetric: bool = False
     relaxation: float = 1.0
     parallel: bool = False
-    anderson: int = 0
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
@@ -152,12 +147,6 @@ class NscdParameters:
             )
         if not 0.0 < self.relaxation < 2.0:
             raise InputError("mechanics.relaxation", self.relaxation, "must be in (0, 2)")
-        if not (isinstance(self.anderson, int) and 0 <= self.anderson <= 50):
-            raise InputError("mechanics.anderson", self.anderson, "must be an integer in [0, 50]")
-        if self.anderson and self.parallel:
-            raise InputError(
-                "mechanics.anderson", self.anderson, "must be 0 with mechanics.parallel = true"
-            )
 
 
 @dataclass(frozen=True)
@@ -515,12 +504,6 @@ def _sweeps(
     # None: the kernel's specialisations without the index array or the relaxation code
     # (dem/_kernels/gauss_seidel.py: the default's loop, about 20 % cheaper a contact).
     relaxation = None if params.relaxation == 1.0 else params.relaxation
-    if params.anderson:
-        return anderson.anderson_sweeps(
-            common, arguments, scene.bodies.radius, inv_mass, inv_inertia, punch_inv_mass,
-            friction[rows], order, params.symmetric, relaxation, params.tolerance, budget,
-            params.anderson,
-        )  # fmt: skip
     if not params.parallel:
         return gauss_seidel.sweep_until_change(
             *common, order, params.symmetric, relaxation, params.tolerance, budget
