@@ -286,13 +286,16 @@ class TransientSolver:
     ) -> None:
         """Step to the time ``to`` [s] exactly: steps of ``dt``, the last one shortened
         (a remainder under 10⁻⁹·dt is merged into the step before: no step of round-off
-        length). ``observer`` as in :meth:`run`."""
+        length; a last step within 10⁻⁹·dt of ``dt`` is taken as ``dt``, so that targets on
+        a grid of steps, k·dt summed in floating point, reuse the one factorisation).
+        ``observer`` as in :meth:`run`."""
         to = float(to)
         if not math.isfinite(to) or to < self.time - 1e-9 * self._dt:
             raise InputError("to", to, f"must be a time at or after the solver's {self.time} s")
         while to - self.time > 1e-9 * self._dt:
             left = to - self.time
-            self.step(left if left < self._dt * (1 + 1e-9) else self._dt)
+            close = abs(left - self._dt) <= 1e-9 * self._dt
+            self.step(self._dt if close or left > self._dt else left)
             if observer is not None and self.steps % every == 0:
                 observer(self)
 

@@ -328,3 +328,20 @@ def test_a_function_uniform_in_space_scales_the_assembled_vector_exactly():
     np.testing.assert_array_equal(
         uniform.boundary_load("top", 2.0), number.boundary_load("top", 0.0)
     )
+
+
+def test_advance_on_a_grid_of_steps_takes_the_one_step_length():
+    # Output times k·Δt summed in floating point differ from the solver's clock by an ulp
+    # now and then (3 steps in 40 on the run helper's grid): each such "shortened" step
+    # would factorise its own matrix and change the round-off. Every step is Δt exactly.
+    problem = HeatProblem(plate(), 1.0, boundary_conditions={"left": ImposedTemperature(1.0)})
+    solver = TransientSolver(problem, 0.1, theta=1.0, initial=0.0)
+    lengths = []
+    step = solver.step
+    solver.step = lambda dt=None: (lengths.append(dt), step(dt))
+    target = 0.0
+    for _ in range(40):
+        target += 0.1  # the way an output schedule accumulates its times
+        solver.advance(target)
+    assert set(lengths) == {0.1} and len(lengths) == 40
+    assert solver.time == pytest.approx(4.0, abs=1e-12)
