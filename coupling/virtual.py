@@ -125,6 +125,7 @@ def virtual_experiment(
     conductance: np.ndarray,
     axis: int = 0,
     interior: tuple[float, float] = (0.25, 0.75),
+    window: tuple[float, float] | None = None,
 ) -> VirtualConductivity:
     """The packing's effective conductivity along ``axis`` from its own contact network
     (module docstring).
@@ -135,11 +136,15 @@ def virtual_experiment(
     conductance : (n_candidates,) the rows' conductances [W/K]
     axis : the direction of the imposed gradient
     interior : the fraction of the span between the two ends where the gradient is fitted
+    window : (low, high) [m] along ``axis``: the experiment on the slab of particles whose
+        centres lie there alone (its end layers held, the rest of the packing and the walls
+        left out, counted in ``removed``) — a layer of a bed whose conductivity varies with
+        depth; None: the whole packing
 
     Raises
     ------
     InputError
-        ``axis`` out of range.
+        ``axis`` out of range, a ``window`` that is not (low, high) with low < high.
     RunError
         no conducting path joins the two ends, or too few particles to fit a gradient.
     """
@@ -151,6 +156,18 @@ def virtual_experiment(
     conductance = np.asarray(conductance, dtype=np.float64)
     x = bodies.position[:, axis]
     diameter = 2.0 * float(bodies.radius.mean())
+    inside = np.ones(n, dtype=bool)
+    if window is not None:
+        low_end, high_end = (float(v) for v in window)
+        if not low_end < high_end:
+            raise InputError("window", list(window), "must be (low, high) with low < high")
+        inside = (x >= low_end) & (x <= high_end)
+        if np.count_nonzero(inside) < 2:
+            raise RunError(f"virtual conductivity: fewer than 2 particles in the window {window}")
+        # Only the pairs within the slab conduct; the walls are not the slab's ends.
+        sphere = table.kind == SPHERE_SPHERE
+        both_in = inside[table.candidate] & inside[np.where(sphere, table.antagonist, 0)]
+        conductance = np.where(sphere & both_in, conductance, 0.0)
     pairs = (table.kind == SPHERE_SPHERE) & (conductance > 0)
     i, j, h = table.candidate[pairs], table.antagonist[pairs], conductance[pairs]
     low, high = 2 * axis, 2 * axis + 1  # dem.obstacles.box_walls: the low then the high wall
@@ -164,9 +181,10 @@ def virtual_experiment(
         value = np.zeros(n)
     else:
         drive = "layers"
-        start, end = float(x.min()), float(x.max())
+        start, end = float(x[inside].min()), float(x[inside].max())
         hot_rows = cold_rows = np.zeros(table.count, dtype=bool)
-        hot_layer, cold_layer = x < start + diameter, x > end - diameter
+        hot_layer = inside & (x < start + diameter)
+        cold_layer = inside & (x > end - diameter)
         held = hot_layer | cold_layer
         value = np.where(hot_layer, 1.0, 0.0)
     # The network's components, with two extra nodes for the hot and the cold end.
