@@ -44,7 +44,7 @@ def probe_history_figure(
                     label=f"{name} FEM")  # fmt: skip
     ax.set_yscale("symlog", linthresh=1e-6)
     ax.axhline(0.0, color="gray", linewidth=0.8)
-    ax.set_xlabel("heating time t [s]")
+    ax.set_xlabel("time since heating start [s]")
     ax.set_ylabel("θ = (T − T₀)/(T_hot − T₀)  [1]")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small", loc="center left", bbox_to_anchor=(1.01, 0.5))
@@ -88,7 +88,7 @@ def energy_ledger_figure(
                         label=f"{name} (final)")  # fmt: skip
         ax.axhline(0.0, color="gray", linewidth=0.8)
         ax.set_title(f"{title} energy ledger")
-        ax.set_xlabel("heating time t [s]")
+        ax.set_xlabel("time since heating start [s]")
         ax.grid(True, alpha=0.3)
         if ledger:
             ax.legend(fontsize="small")
@@ -124,14 +124,14 @@ def metrics_history_figure(
         values = np.asarray(values, dtype=float)
         axes[0].plot(times, np.where(values > 0, values, np.nan), "-o", markersize=3, label=label)
     axes[0].set_yscale("log")
-    axes[0].set_xlabel("heating time t [s]")
+    axes[0].set_xlabel("time since heating start [s]")
     axes[0].set_ylabel("error of θ  [1]")
     axes[0].set_title("DEM–FEM difference")
     if punch:
         for label, values in flows.items():
             axes[1].plot(flow_times, np.asarray(values, dtype=float), "-o", markersize=3,
                          label=label)  # fmt: skip
-        axes[1].set_xlabel("heating time t [s]")
+        axes[1].set_xlabel("time since heating start [s]")
         axes[1].set_ylabel("heat flow out of the punch [W]")
         axes[1].set_title("punch heat flow")
     for ax in axes:
