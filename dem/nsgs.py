@@ -106,11 +106,10 @@ class Solution(NamedTuple):
 class PreparedProblem(NamedTuple):
     """A :class:`~dem.fclib.Problem` validated once and set up for :func:`solve`.
 
-    Holds W as CSR arrays (and as d×d blocks for the sweeps), q, μ, each contact's
-    diagonal block, its inverse, local solver and step ρ (module docstring), ‖q‖ and the
-    work buffers of a solve: solving the same problem again (other tolerances, starts or
-    options) then costs the sweeps only, as Siconos's driver does on a matrix already in
-    its storage.
+    Holds W as CSR arrays, q, μ, each contact's diagonal block, its inverse, local
+    solver and step ρ (module docstring), ‖q‖ and the work buffers of a solve: solving
+    the same problem again (other tolerances, starts or options) then costs the sweeps
+    only, as Siconos's driver does on a matrix already in its storage.
     """
 
     name: str
@@ -127,9 +126,6 @@ class PreparedProblem(NamedTuple):
     norm_q: float
     u: np.ndarray
     work: np.ndarray
-    block_indptr: np.ndarray
-    block_indices: np.ndarray
-    block_data: np.ndarray
 
 
 def prepare(problem: Problem) -> PreparedProblem:
@@ -145,14 +141,10 @@ def prepare(problem: Problem) -> PreparedProblem:
     indices = W.indices.astype(np.int64)
     data = np.ascontiguousarray(W.data, dtype=np.float64)
     blocks, inverse_blocks, local_kind, rho = _local_setup(indptr, indices, data, dim, mu)
-    # The sweeps walk W by d×d blocks (one index a block, as Siconos's storage).
-    bsr = W.tobsr(blocksize=(dim, dim))
-    bsr.sort_indices()
     return PreparedProblem(
         str(getattr(problem, "name", "")), dim, indptr, indices, data, q, mu, blocks,
         inverse_blocks, local_kind, rho, float(np.linalg.norm(q)), np.empty(q.shape[0]),
-        np.empty(dim), bsr.indptr.astype(np.int64), bsr.indices.astype(np.int64),
-        np.ascontiguousarray(bsr.data, dtype=np.float64),
+        np.empty(dim),
     )  # fmt: skip
 
 
@@ -240,9 +232,6 @@ def solve(
             indptr,
             indices,
             data,
-            prepared.block_indptr,
-            prepared.block_indices,
-            prepared.block_data,
             q,
             mu,
             dim,

@@ -28,8 +28,7 @@ def separate_checks(prepared, tol, max_iter=10_000):
     while error > tol and sweeps < max_iter:
         # check_every 2 with one sweep: the kernel's separate check after its last sweep.
         taken, error, _ = kernels.sweep_until_natural_map(
-            p.indptr, p.indices, p.data, p.block_indptr, p.block_indices, p.block_data,
-            p.q, p.mu, p.dim, p.blocks, p.inverse_blocks,
+            p.indptr, p.indices, p.data, p.q, p.mu, p.dim, p.blocks, p.inverse_blocks,
             p.local_kind, p.rho, r, u, tol, 1, 2, p.norm_q, 1.0, 0.1, 1000, error,
         )  # fmt: skip
         sweeps += taken

@@ -135,9 +135,6 @@ def sweep_until_natural_map(
     indptr: np.ndarray,
     indices: np.ndarray,
     data: np.ndarray,
-    block_indptr: np.ndarray,
-    block_indices: np.ndarray,
-    block_data: np.ndarray,
     q: np.ndarray,
     mu: np.ndarray,
     dim: int,
@@ -164,13 +161,7 @@ def sweep_until_natural_map(
 
     A sweep visits the contacts in order. For contact α (rows s = d·α … s + d − 1)
 
-        b = q_α + Σ_{β≠α} W_αβ r_β      (block row α of W, skipping W_αα)
-
-    W is walked by d×d blocks (``block_indptr`` (nc + 1,), ``block_indices`` (nb,),
-    ``block_data`` (nb, d, d): block-sparse rows, block columns sorted), one column index
-    a block as Siconos's sparse-block storage, instead of one an entry; every row's sum
-    takes the same products in the same order as the CSR arrays (``indptr``, ``indices``,
-    ``data``, used by the separate check), the block's stored zeros adding ±0.
+        b = q_α + Σ_{β≠α} W_αβ r_β      (the CSR rows, skipping the columns of block α)
 
     then r_α solves the local problem u_α = b + W_αα r_α under the bipotential law, by the
     method of ``local_kind[α]``: LOCAL_DIAGONAL and LOCAL_EXACT_2D in closed form;
@@ -211,7 +202,6 @@ def sweep_until_natural_map(
     work_u = np.empty(dim)
     work_tau = np.empty(dim)
     fused = check_every == 1
-    full = np.empty(dim)
     r_old = np.empty(r.shape[0] if fused else 0)
     error = start_error
     capped = 0
@@ -224,31 +214,22 @@ def sweep_until_natural_map(
         for alpha in range(n_contacts):
             start = alpha * dim
             for k in range(dim):
-                b[k] = q[start + k]
-                full[k] = q[start + k]
-            for p in range(block_indptr[alpha], block_indptr[alpha + 1]):
-                beta = block_indices[p]
-                column = beta * dim
-                if fused and beta > alpha:
-                    # r_β is not updated yet in this sweep (r_β = r_old,β): one product
-                    # serves both sums, the same bits as two.
-                    for k in range(dim):
-                        for m in range(dim):
-                            product = block_data[p, k, m] * r[column + m]
-                            b[k] += product
-                            full[k] += product
-                    continue
+                row = start + k
+                total = q[row]
                 if fused:
-                    for k in range(dim):
-                        for m in range(dim):
-                            full[k] += block_data[p, k, m] * r_old[column + m]
-                if beta != alpha:
-                    for k in range(dim):
-                        for m in range(dim):
-                            b[k] += block_data[p, k, m] * r[column + m]
-            if fused:
-                for k in range(dim):
-                    u[start + k] = full[k]
+                    full = q[row]
+                    for p in range(indptr[row], indptr[row + 1]):
+                        column = indices[p]
+                        full += data[p] * r_old[column]
+                        if column < start or column >= start + dim:
+                            total += data[p] * r[column]
+                    u[row] = full
+                else:
+                    for p in range(indptr[row], indptr[row + 1]):
+                        column = indices[p]
+                        if column < start or column >= start + dim:
+                            total += data[p] * r[column]
+                b[k] = total
             for k in range(dim):
                 r_new[k] = r[start + k]
             kind = local_kind[alpha]
