@@ -13,12 +13,22 @@ traceback.
 
 from __future__ import annotations
 
-__all__ = ["EXIT_INPUT_ERROR", "EXIT_RUN_FAILED", "InputError", "RunError"]
+__all__ = [
+    "EXIT_INPUT_ERROR",
+    "EXIT_RUN_FAILED",
+    "EXIT_WRITE_FAILED",
+    "InputError",
+    "RunError",
+    "WriteError",
+]
 
 #: Exit code of the ``demfem`` command for invalid input (case, override or file).
 EXIT_INPUT_ERROR = 3
 #: Exit code of the ``demfem`` command when a run stopped on a numerical failure.
 EXIT_RUN_FAILED = 4
+#: Exit code of a run stopped because an output could not be written (disk full,
+#: read-only, a file where a folder should be, an unencodable name).
+EXIT_WRITE_FAILED = 7
 
 
 class InputError(ValueError):
@@ -43,6 +53,12 @@ class InputError(ValueError):
 
 class RunError(RuntimeError):
     """A run stopped on a numerical failure (blow-up, NaN); the last good state is on disk."""
+
+
+class WriteError(RunError):
+    """An output of the run could not be written; the last checkpoint is intact (every
+    checkpoint is written atomically), so ``--resume`` continues from it once the cause
+    is fixed."""
 
 
 def _short(value: object, limit: int = 80) -> str:

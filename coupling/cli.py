@@ -31,13 +31,15 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from cases.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
+from cases.errors import (
+    EXIT_INPUT_ERROR,
+    EXIT_RUN_FAILED,
+    EXIT_WRITE_FAILED,
+    InputError,
+    RunError,
+    WriteError,
+)
 from dem.progress import progress_logging_handler
-
-#: Exit code of a run whose output could not be written (:class:`dem.run.guards.WriteError`;
-#: tests/test_cli.py ties the two). Not imported from there: importing ``dem.run`` loads the
-#: whole DEM, which ``demfem list`` and ``demfem report`` do not need.
-EXIT_WRITE_FAILED = 7
 
 #: Exit code of a comparison that changed against its baseline, or (``--strict``) whose
 #: verdict is "fail".
@@ -86,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"demfem: error: {error}", file=sys.stderr)
         return EXIT_INPUT_ERROR
     except RunError as error:
-        if _is_write_error(error):  # an output could not be written: the last checkpoint stays
+        if isinstance(error, WriteError):  # an output was not written: the checkpoint stays
             print(f"demfem: {error}", file=sys.stderr)
             return EXIT_WRITE_FAILED
         print(f"demfem: run failed: {error}", file=sys.stderr)
@@ -99,13 +101,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     finally:
         root.removeHandler(console)
-
-
-def _is_write_error(error: RunError) -> bool:
-    """Whether ``error`` is a :class:`dem.run.guards.WriteError`, without importing the DEM:
-    one can only have been raised once ``dem.run.guards`` was imported."""
-    guards = sys.modules.get("dem.run.guards")
-    return guards is not None and isinstance(error, guards.WriteError)
 
 
 def _parser() -> argparse.ArgumentParser:

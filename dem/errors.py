@@ -2,6 +2,20 @@
 re-exported from :mod:`cases.errors`, where they are defined at the bottom of the import
 graph so that the case layer and the FEM reference use them without importing the DEM."""
 
-from cases.errors import EXIT_INPUT_ERROR, EXIT_RUN_FAILED, InputError, RunError
+from cases.errors import (
+    EXIT_INPUT_ERROR,
+    EXIT_RUN_FAILED,
+    EXIT_WRITE_FAILED,
+    InputError,
+    RunError,
+    WriteError,
+)
 
-__all__ = ["EXIT_INPUT_ERROR", "EXIT_RUN_FAILED", "InputError", "RunError"]
+__all__ = [
+    "EXIT_INPUT_ERROR",
+    "EXIT_RUN_FAILED",
+    "EXIT_WRITE_FAILED",
+    "InputError",
+    "RunError",
+    "WriteError",
+]

@@ -239,15 +239,16 @@ def test_demfem_list_and_the_command_line_module_do_not_load_the_dem_run():
     assert done.stdout.split() == ["0", "False", "False"], done.stdout
 
 
-def test_a_write_error_keeps_its_own_exit_code_without_the_import():
+def test_a_write_error_has_one_home_and_its_own_exit_code():
+    # WriteError and exit code 7 live at the bottom layer (cases/errors.py), so the
+    # command line knows them without importing the DEM; dem.run.guards re-exports them.
+    from cases import errors
     from coupling import cli
-    from dem.run.guards import EXIT_WRITE_FAILED, WriteError
+    from dem.run import guards
 
-    assert cli.EXIT_WRITE_FAILED == EXIT_WRITE_FAILED  # the one value, held twice: tied here
-    assert cli._is_write_error(WriteError("cannot write x"))
-    from dem.errors import RunError
-
-    assert not cli._is_write_error(RunError("blow-up"))
+    assert guards.WriteError is errors.WriteError is cli.WriteError
+    assert guards.EXIT_WRITE_FAILED == cli.EXIT_WRITE_FAILED == 7
+    assert issubclass(errors.WriteError, errors.RunError)
 
 
 @pytest.mark.parametrize(

@@ -30,7 +30,7 @@ import numpy as np
 
 from cases.loader import Case
 from dem.contacts import KIND_NAMES
-from dem.errors import RunError
+from dem.errors import EXIT_WRITE_FAILED, RunError, WriteError  # re-exported
 from dem.nscd import StepReport
 from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
 from dem.scene import Scene
@@ -278,17 +278,6 @@ def idle_heating(scene: Scene, heat) -> str | None:
 
 
 # ---------------------------------------------------------------------- write failures
-#: Exit code of a run stopped because an output could not be written (disk full,
-#: read-only, a file where a folder should be, an unencodable name).
-EXIT_WRITE_FAILED = 7
-
-
-class WriteError(RunError):
-    """An output of the run could not be written; the last checkpoint is intact (every
-    checkpoint is written atomically), so ``--resume`` continues from it once the cause
-    is fixed."""
-
-
 def write_failure(error: BaseException) -> WriteError | None:
     """The :class:`WriteError` for an OSError raised while writing an output (directly,
     or as the cause of the InputError :func:`dem.io.state.write_state` raises), as one
