@@ -71,6 +71,16 @@ def warm_up() -> float:
                 for _ in range(3):
                     nscd_step(scene, detector, params)
                 detector.rebuild(scene.bodies, scene.walls, scene.punch)
+        # The sweep kernel is compiled per argument type: the default (table order, ω = 1:
+        # None, None) above, and here an explicit order with a relaxation (the options of
+        # NscdParameters), so that a run choosing them does not compile either.
+        scene = _tiny_scene(dim, DRIVE_VELOCITY)
+        detector = Detector(dim, scene.box, 1e-4, 5e-4)
+        options = NscdParameters(
+            dt=1e-3, alert_distance=1e-4, sweep_order="upward", symmetric=True, relaxation=1.2
+        )
+        for _ in range(3):
+            nscd_step(scene, detector, options)
     nsgs.warm_up()
     return time.perf_counter() - started
 
