@@ -15,10 +15,13 @@ the bed's thermal diffusivity α three ways (:mod:`dem.conductance`):
   boundary approximated by an equivalent depth, so α and δ trade off;
 * ``erfc``: the same without an offset (the lid taken as perfectly conducting: α too low).
 
-k = α (1 − ε) ρ_s c_s, the capacity of the grains (the gas's is negligible), ε the core
-porosity of the frozen bed (:func:`dem.packing.core_packing_fraction`); ZBS at that ε with
-the gas's conductivity (``air.conductivity``, or air's at ``air.temperature``), point
-contacts (:func:`coupling.studies.zbs_conductivity`). Depths are from the lid's face at
+k = α (1 − ε) ρ_s c_s, the capacity of the grains (the gas's is negligible), ε the
+porosity of the region the probes span (the hull of their boxes,
+:func:`dem.packing.region_packing_fraction`: a section slab holds the looser packing next
+to the walls); ZBS, with the gas's conductivity (``air.conductivity``, or air's at
+``air.temperature``) and point contacts (:func:`coupling.studies.zbs_conductivity`), at the
+bed's core porosity (:func:`dem.packing.core_packing_fraction`, ``zbs``) and at the
+region's (``zbs_region``). Depths are from the lid's face at
 rest to each region's mean centre height; θ = (T − T_0)/(T_lid − T_0); times on the heat
 model's clock (from the lid's step), i.e. the run's clock less the start of the punching,
 when the heat model starts.
@@ -46,11 +49,12 @@ def probe_histories(run_dir: str | Path, names: Sequence[str] | None = None) -> 
     -------
     dict with ``names``, ``depth`` (n_probes,) [m] below the lid's face, ``particles`` per
     probe, ``time`` (n_times,) [s] since the lid's step, ``theta`` (n_times, n_probes),
-    ``face`` [m], ``porosity`` [-], ``case`` and ``state`` (the last state file's scene).
+    ``face`` [m], ``porosity`` (the core's) and ``region_porosity`` (the probes' hull's) [-],
+    ``case`` and ``state`` (the last state file's scene).
     """
     from cases import load_case
     from dem.io.state import read_state
-    from dem.packing import core_packing_fraction
+    from dem.packing import core_packing_fraction, region_packing_fraction
 
     run_dir = Path(run_dir)
     case = load_case(run_dir / "case.toml")
@@ -64,11 +68,12 @@ def probe_histories(run_dir: str | Path, names: Sequence[str] | None = None) -> 
         raise InputError(
             "names", unknown, f"are not region probes of the run ({', '.join(regions)})"
         )
-    names, depth, counts = [], [], []
+    names, depth, counts, boxes = [], [], [], []
     for probe in (regions[name] for name in wanted):
         low, high = np.asarray(probe["low"]), np.asarray(probe["high"])
         inside = np.all((position >= low) & (position <= high), axis=1)
         names.append(probe["name"])
+        boxes.append((low, high))
         depth.append(face - float(position[inside, -1].mean()))
         counts.append(int(inside.sum()))
     with open(run_dir / "heat.csv", newline="") as file:
@@ -85,9 +90,19 @@ def probe_histories(run_dir: str | Path, names: Sequence[str] | None = None) -> 
         [[(float(row[f"T_{n}"]) - cold) / (hot - cold) for n in names] for row in rows]
     )
     fraction, _ = core_packing_fraction(position, state.bodies.radius, state.box)
+    # The region the probes span (their boxes' hull, inside the box): where the fit's α is
+    # measured, so its capacity is that region's (a section slab holds the looser packing
+    # next to the walls, 6 % less solid than the core in the full-size bed).
+    hull_low = np.maximum(np.min([b[0] for b in boxes], axis=0), 0.0) if boxes else None
+    hull_high = np.minimum(np.max([b[1] for b in boxes], axis=0), state.box) if boxes else None
+    region = (
+        region_packing_fraction(position, state.bodies.radius, hull_low, hull_high)
+        if boxes
+        else float("nan")
+    )
     return {"names": names, "depth": np.array(depth), "particles": counts, "time": time,
-            "theta": theta, "face": face, "porosity": 1.0 - fraction, "case": case,
-            "state": state}  # fmt: skip
+            "theta": theta, "face": face, "porosity": 1.0 - fraction,
+            "region_porosity": 1.0 - region, "case": case, "state": state}  # fmt: skip
 
 
 def bed_conductivity(run_dir: str | Path, names: Sequence[str] | None = None) -> dict:
@@ -98,8 +113,8 @@ def bed_conductivity(run_dir: str | Path, names: Sequence[str] | None = None) ->
     -------
     dict with the :func:`probe_histories` entries and ``fits`` ({"below_probe", "erfc_offset",
     "erfc"}: each ``{"conductivity" [W/(m·K)], "diffusivity" [m²/s], "offset" [m], "rms",
-    "points"}``; ``below_probe`` None when the deeper probes saw nothing), ``zbs``
-    [W/(m·K)], ``capacity`` (1 − ε) ρ c [J/(m³·K)], ``gas`` λ_g [W/(m·K)], and ``lid``
+    "points"}``; ``below_probe`` None when the deeper probes saw nothing), ``zbs`` and
+    ``zbs_region`` [W/(m·K)], ``capacity`` (1 − ε_region) ρ c [J/(m³·K)], ``gas`` λ_g [W/(m·K)], and ``lid``
     (count, ΣH [W/K]) of the lid's conducting contacts as the run's log gives them (None
     without the line).
     """
@@ -110,7 +125,7 @@ def bed_conductivity(run_dir: str | Path, names: Sequence[str] | None = None) ->
     result = probe_histories(run_dir, names)
     case = result["case"]
     material = case.materials[case.particles.material]
-    capacity = (1.0 - result["porosity"]) * material.density * material.heat_capacity
+    capacity = (1.0 - result["region_porosity"]) * material.density * material.heat_capacity
     gas = case.air.conductivity or air_properties(case.air.temperature).conductivity
     depth, time, theta = result["depth"], result["time"], result["theta"]
 
@@ -133,9 +148,12 @@ def bed_conductivity(run_dir: str | Path, names: Sequence[str] | None = None) ->
                            log.read_text(encoding="utf-8", errors="replace"))  # fmt: skip
         if found:
             lid = (int(found[-1][0]), float(found[-1][1]))
-    porosity = result["porosity"]
+    zbs = {
+        which: zbs_conductivity(result[key], material.conductivity, gas)
+        for which, key in (("core", "porosity"), ("region", "region_porosity"))
+    }
     return {**result, "fits": fits, "capacity": capacity, "gas": gas, "lid": lid,
-            "zbs": zbs_conductivity(porosity, material.conductivity, gas)}  # fmt: skip
+            "zbs": zbs["core"], "zbs_region": zbs["region"]}  # fmt: skip
 
 
 def probe_figure(runs: dict[str, dict], path: str | Path) -> Path:
@@ -157,9 +175,12 @@ def probe_figure(runs: dict[str, dict], path: str | Path) -> Path:
             for column in range(model.shape[1]):
                 axis.plot(hours, model[:, column], "k:", lw=1.2,
                           label="fit below the top probe" if column == 0 else None)  # fmt: skip
-            title = f"{label}: k = {fit['conductivity']:.3g} W/(m·K), ZBS {run['zbs']:.3g}"
+            title = (
+                f"{label}: k = {fit['conductivity']:.3g} W/(m·K); ZBS {run['zbs_region']:.3g} "
+                f"(probes' ε), {run['zbs']:.3g} (core ε)"
+            )
         else:
-            title = f"{label}: ZBS {run['zbs']:.3g} W/(m·K)"
+            title = f"{label}: ZBS {run['zbs_region']:.3g} (probes' ε), {run['zbs']:.3g} (core ε)"
         axis.set_title(title, fontsize=9)
         axis.set_xlabel("time since the lid's step [h]")
         axis.set_ylabel("θ = (T − T₀)/(T_lid − T₀)")

@@ -29,6 +29,7 @@ __all__ = [
     "core_packing_fraction",
     "lattice_geometry",
     "loose_packing",
+    "region_packing_fraction",
     "scaled_friction",
 ]
 
@@ -129,8 +130,6 @@ def core_packing_fraction(
     (fraction, points): the solid fraction [-] and the number of points sampled (NaN and
     0 when the core is empty: a bed shallower than two margins).
     """
-    from scipy.spatial import cKDTree
-    from scipy.stats import qmc
 
     position = np.asarray(position, dtype=np.float64)
     radius = np.asarray(radius, dtype=np.float64)
@@ -145,13 +144,34 @@ def core_packing_fraction(
     high[-1] = top - margin
     if np.any(high <= low):
         return float("nan"), 0
-    points = low + (high - low) * qmc.Halton(d=box.size, scramble=False).random(samples)
+    return region_packing_fraction(position, radius, low, high, samples), samples
+
+
+def region_packing_fraction(
+    position: np.ndarray,
+    radius: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    samples: int = 2**17,
+) -> float:
+    """Solid fraction of the box [low, high] [m]: the share of an unscrambled Halton point
+    set in it that lies inside a particle (:func:`core_packing_fraction`'s sampling, for any
+    box: a slab of a bed, the region its probes span). NaN for an empty box."""
+    from scipy.spatial import cKDTree
+    from scipy.stats import qmc
+
+    position = np.asarray(position, dtype=np.float64)
+    radius = np.asarray(radius, dtype=np.float64)
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    if radius.size == 0 or np.any(high <= low):
+        return float("nan")
+    points = low + (high - low) * qmc.Halton(d=low.size, scramble=False).random(samples)
     k = min(8, radius.size)  # the nearest centres: one of them covers a covered point
     distance, index = cKDTree(position).query(points, k=k)
     distance = distance.reshape(samples, k)
     index = index.reshape(samples, k)
     inside = np.any(distance <= radius[index], axis=1)
-    return float(inside.mean()), samples
+    return float(inside.mean())
 
 
 @contextmanager

@@ -92,8 +92,16 @@ def test_the_packed_bed_smoke_heats_from_its_lid_and_fits_a_conductivity(tmp_pat
     np.testing.assert_allclose(files["depth"], result["depth"], rtol=1e-12)
     assert files["porosity"] == pytest.approx(result["porosity"], rel=1e-12)
     # heat.csv's 17 significant digits against the rows in memory: the fits agree to 1e-6.
+    assert files["fits"]["erfc_offset"]["diffusivity"] == pytest.approx(
+        result["fit"].diffusivity, rel=1e-6
+    )
+    # k from the capacity of the region the probes span (coupling.packed_bed), whose
+    # porosity the sampling measures there: a random packing's, near the core's.
+    assert 0.35 < files["region_porosity"] < 0.6
+    material = case.materials[case.particles.material]
+    capacity = (1 - files["region_porosity"]) * material.density * material.heat_capacity
     assert files["fits"]["erfc_offset"]["conductivity"] == pytest.approx(
-        result["conductivity"], rel=1e-6
+        files["fits"]["erfc_offset"]["diffusivity"] * capacity, rel=1e-12
     )
     assert files["zbs"] == pytest.approx(result["zbs"], rel=1e-12)
     assert files["lid"][0] == count and files["lid"][1] == pytest.approx(conductance, rel=1e-3)
@@ -134,3 +142,31 @@ def test_the_fit_below_a_probe_recovers_the_diffusivity_whatever_the_lid_resista
     assert fit_semi_infinite(depth, time, theta, fit_offset=False).diffusivity < 0.7 * alpha
     with pytest.raises(ValueError, match="at least two probes"):
         fit_below_probe(depth[:1], time, theta[:, :1])
+
+
+def test_the_solid_fraction_of_a_region_of_a_cubic_lattice_is_pi_over_six():
+    # Touching spheres on a simple cubic lattice: π/6 = 0.5236 in any box of whole cells;
+    # the Halton set's error at 2^17 points is near 1/samples (dem.packing): 1e-3 allowed.
+    from dem.packing import region_packing_fraction
+
+    radius, cells = 1e-3, 8
+    axis = (np.arange(cells) + 0.5) * 2 * radius
+    position = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    low, high = np.full(3, 2 * 2 * radius), np.full(3, 6 * 2 * radius)  # 4³ whole cells
+    fraction = region_packing_fraction(position, np.full(len(position), radius), low, high)
+    assert fraction == pytest.approx(np.pi / 6, abs=1e-3)
+
+    # Thin slabs see the layering: a slab at distances u ∈ [a, b] R from a plane of centres
+    # holds (π/4)(1 − (b³ − a³)/(3(b − a))) of solid (each sphere's section π R²(1 − u²) in
+    # a cell of 4R²): 0.7828 through the centres' plane (u in [0, 0.1]), 0.0759 where the
+    # spheres touch (u in [0.9, 1]).
+    def exact(a: float, b: float) -> float:
+        return np.pi / 4 * (1 - (b**3 - a**3) / (3 * (b - a)))
+
+    radii = np.full(len(position), radius)
+    # The slabs z ∈ [6.9, 7.1] mm (centres at 7 mm) and [7.9, 8.1] mm (spheres touching at 8
+    # mm), each symmetric about its plane: u in [0, 0.1] and [0.9, 1] on either side.
+    for bottom, top, a, b in ((0.0069, 0.0071, 0.0, 0.1), (0.0079, 0.0081, 0.9, 1.0)):
+        thin = region_packing_fraction(position, radii, [0.004, 0.004, bottom], [0.012, 0.012, top])
+        assert thin == pytest.approx(exact(a, b), abs=1e-3)
+    assert np.isnan(region_packing_fraction(position, np.full(len(position), radius), high, low))
