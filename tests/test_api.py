@@ -95,3 +95,16 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+def test_the_package_docstring_names_modules_that_exist():
+    # Issue 17: coupling/__init__.py said homogenisation, comparison, reports and sweeps
+    # "are built here next" long after they were. Every module it names must exist, and it
+    # must not promise anything for later.
+    import coupling
+
+    named = set(re.findall(r":mod:`coupling\.(\w+)`", coupling.__doc__))
+    assert {"api", "cli", "compare", "report", "sweep"} <= named
+    for name in named:
+        assert (ROOT / "coupling" / f"{name}.py").is_file(), name
+    assert "next" not in coupling.__doc__ and "Today" not in coupling.__doc__
