@@ -33,6 +33,7 @@ from cases.errors import InputError
 __all__ = [
     "RunFiles",
     "RunOutput",
+    "analytic_check",
     "build",
     "compare",
     "list_cases",
@@ -145,6 +146,10 @@ class RunOutput:
         if self.path is None:
             raise InputError("path", None, "this run wrote no directory (out=None)")
         return open_run(self.path)
+
+    def analytic_check(self) -> str | None:
+        """The verification case's analytic check (:func:`analytic_check`), or None."""
+        return analytic_check(self.case, self.simulation)
 
 
 def _run_directory(case: Case, out, force: bool, echo: bool):
@@ -313,3 +318,192 @@ def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
         except ValueError:
             table[name] = np.array(cells, dtype=str)
     return table, units
+
+
+# ------------------------------------------------------------------ the verification ladder
+def analytic_check(case: Case, simulation) -> str | None:
+    """The analytic check of a verification case (DESIGN.md, verification ladder), as one
+    line for the run's summary: what the run gave, the exact value, their deviation.
+
+    ``two_spheres`` (T₁ − T₂ against ΔT₀·exp(−t/τ), 1/τ = H (1/C₁ + 1/C₂)), ``chain`` (the
+    linear steady state with a jump Q/H_w at each wall), ``lumped_cooling`` (T − T_a
+    against (T₀ − T_a)·exp(−t/τ), τ = m c_p/(h 4πR²), h = Nu λ_air/d with Nu = 2 in still
+    air), ``inclined_plane`` (the speed along the incline against a·t: a = g (sin α −
+    μ cos α) sliding, 0 sticking, 5/7 g sin α rolling) and ``column`` (each contact's
+    normal force against the weight above it). The exact values come from the case's
+    parameters alone (masses 4/3·π·R³·ρ from its materials), never from the run. A case of
+    one of these names whose settings leave the law's assumptions (an override that turns
+    the air on, say) gets a line saying why nothing is checked; any other case None.
+
+    Parameters
+    ----------
+    case : the resolved case the run used
+    simulation : the finished ``Simulation`` (:attr:`RunOutput.simulation`)
+    """
+    check = _CHECKS.get(case.case.name)
+    if check is None:
+        return None
+    try:
+        return "analytic check: " + check(case, simulation)
+    except _NotApplicable as reason:
+        return f"analytic check: none ({reason})"
+
+
+class _NotApplicable(Exception):
+    """The law's assumptions do not hold for this case (the message says which)."""
+
+
+def _sphere_capacity(case: Case, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mass [kg] and m·c_p [J/K] of spheres of the case's particle material."""
+    material = case.materials[case.particles.material]
+    mass = 4.0 / 3.0 * np.pi * np.asarray(radius, dtype=float) ** 3 * material.density
+    return mass, mass * material.heat_capacity
+
+
+def _heat_window(simulation) -> tuple[float, np.ndarray]:
+    """The heating window's length [s] and the temperatures at its end [K]."""
+    outputs = simulation.heat_outputs
+    if not outputs:
+        raise _NotApplicable("the run has no heat output")
+    return float(outputs[-1]["time"] - outputs[0]["time"]), np.asarray(outputs[-1]["temperature"])
+
+
+def _no_air(case: Case, law: str) -> None:
+    heat = case.heat
+    if not heat.enabled or heat.conductance != law or heat.radiation:
+        raise _NotApplicable(f"the law assumes heat.conductance = {law!r} and no radiation")
+    if heat.convection != "none" and not (
+        heat.convection == "constant" and heat.convection_coefficient == 0.0
+    ):
+        raise _NotApplicable("the law assumes no air (heat.convection_coefficient = 0)")
+
+
+def _deviation(value: float, exact: float, scale: float, unit: str) -> str:
+    return f"deviation {value - exact:.3g} {unit} ({abs(value - exact) / scale:.2g} of {scale:.3g} {unit})"
+
+
+def _two_spheres(case: Case, simulation) -> str:
+    _no_air(case, "constant")
+    particles = case.particles
+    if len(particles.temperatures) != 2:
+        raise _NotApplicable("the law is for two spheres with their own temperatures")
+    _, capacity = _sphere_capacity(case, particles.radii)
+    conductance = case.heat.constant_conductance  # W/K
+    tau = 1.0 / (conductance * (1.0 / capacity[0] + 1.0 / capacity[1]))  # s
+    elapsed, temperature = _heat_window(simulation)
+    start = particles.temperatures[0] - particles.temperatures[1]  # K
+    exact = start * np.exp(-elapsed / tau)
+    value = float(temperature[0] - temperature[1])
+    return (
+        f"T1 − T2 = {value:.5g} K after {elapsed:.4g} s against ΔT0·exp(−t/τ) = {exact:.5g} K "
+        f"(τ = {tau:.4g} s): {_deviation(value, exact, abs(start), 'K')}"
+    )
+
+
+def _chain(case: Case, simulation) -> str:
+    _no_air(case, "constant")
+    box = case.box
+    if tuple(box.hot_walls) != ("left",) or case.dim != 2:
+        raise _NotApplicable("the law is for a 2D chain heated from the left wall")
+    conductance, wall = case.heat.constant_conductance, case.heat.wall_conductance  # W/K
+    _, temperature = _heat_window(simulation)
+    order = np.argsort(simulation.scene.bodies.position[:, 0])  # from the hot wall
+    count = order.size
+    span = box.hot_temperature - box.temperature  # K
+    flow = span / (2.0 / wall + (count - 1) / conductance)  # W, through every contact
+    exact = box.hot_temperature - flow * (1.0 / wall + np.arange(count) / conductance)
+    worst = int(np.argmax(np.abs(temperature[order] - exact)))
+    return (
+        f"steady state T_i = T_hot − Q (1/H_w + i/H), Q = {flow:.4g} W: largest deviation at "
+        f"sphere {worst} (from the hot wall), T = {temperature[order][worst]:.6g} K against "
+        f"{exact[worst]:.6g} K: "
+        f"{_deviation(float(temperature[order][worst]), float(exact[worst]), span, 'K')}"
+    )
+
+
+def _lumped_cooling(case: Case, simulation) -> str:
+    from dem.air import air_properties  # noqa: PLC0415 (the air's property table)
+
+    heat, air = case.heat, case.air
+    if not heat.enabled or heat.radiation or len(case.particles.radii) != 1:
+        raise _NotApplicable("the law is for one sphere cooling by convection alone")
+    radius = case.particles.radii[0]
+    if heat.convection == "constant":
+        h = heat.convection_coefficient  # W/(m²·K)
+        origin = "heat.convection_coefficient"
+    elif air.velocity == 0.0 and heat.convection != "none":
+        h = 2.0 * air_properties(air.temperature).conductivity / (2.0 * radius)  # Nu = 2
+        origin = "Nu = 2, still air"
+    else:
+        raise _NotApplicable("the law takes h from Nu = 2 in still air (air.velocity = 0)")
+    _, capacity = _sphere_capacity(case, [radius])
+    tau = capacity[0] / (h * 4.0 * np.pi * radius**2)  # s
+    elapsed, temperature = _heat_window(simulation)
+    start = case.particles.temperature - air.temperature  # K
+    exact = start * np.exp(-elapsed / tau)
+    value = float(temperature[0] - air.temperature)
+    return (
+        f"T − T_a = {value:.5g} K after {elapsed:.4g} s against (T0 − T_a)·exp(−t/τ) = "
+        f"{exact:.5g} K (h = {h:.4g} W/(m²·K) from {origin}, τ = {tau:.4g} s): "
+        f"{_deviation(value, exact, abs(start), 'K')}"
+    )
+
+
+def _inclined_plane(case: Case, simulation) -> str:
+    mechanics, friction = case.mechanics, case.contact_laws.friction
+    if len(case.particles.radii) != 1 or case.particles.initial != "list":
+        raise _NotApplicable("the law is for one sphere on the floor")
+    alpha = np.radians(mechanics.incline_degrees)
+    g = mechanics.gravity  # m/s²
+    if not case.particles.rotation:  # a sliding block
+        motion = "sticks" if np.tan(alpha) <= friction else "slides"
+        a = 0.0 if motion == "sticks" else g * (np.sin(alpha) - friction * np.cos(alpha))
+    elif np.tan(alpha) <= 3.5 * friction:  # rolls without slipping
+        motion, a = "rolls", 5.0 / 7.0 * g * np.sin(alpha)
+    else:
+        motion, a = "slides", g * (np.sin(alpha) - friction * np.cos(alpha))
+    elapsed = float(simulation.scene.time)  # s: a listed start at rest at t = 0
+    speed = float(np.abs(simulation.scene.bodies.velocity[0, 0]))  # m/s, along the floor
+    exact = a * elapsed
+    scale = max(exact, g * elapsed * 1e-12)  # a sticking sphere: relative to g·t
+    return (
+        f"it {motion}: speed along the incline {speed:.6g} m/s after {elapsed:.4g} s against "
+        f"a·t = {exact:.6g} m/s (a = {a:.5g} m/s²): {_deviation(speed, exact, scale, 'm/s')}"
+    )
+
+
+def _column(case: Case, simulation) -> str:
+    scene, dt = simulation.scene, case.mechanics.dt
+    mass, _ = _sphere_capacity(case, scene.bodies.radius)
+    candidates = scene.candidates
+    height = scene.bodies.position[:, -1]
+    g = case.mechanics.gravity
+    force = candidates.impulse[:, 0] / dt  # N: the normal impulse over the step
+    floor = list(scene.walls.names).index("bottom")
+    deviations = []
+    for k in range(force.size):
+        i, j = int(candidates.candidate[k]), int(candidates.antagonist[k])
+        if candidates.kind[k] == 0:  # sphere–sphere: the weight above the lower one
+            above = height > min(height[i], height[j]) + 1e-12
+        elif candidates.kind[k] == 1 and j == floor:
+            above = np.ones(height.size, bool)  # the floor carries every sphere
+        else:
+            continue
+        deviations.append((float(force[k]), float(g * mass[above].sum())))
+    if not deviations:
+        raise _NotApplicable("no contact of the column carries a force")
+    value, exact = max(deviations, key=lambda pair: abs(pair[0] - pair[1]))
+    total = g * mass.sum()
+    return (
+        f"{len(deviations)} contacts against the weight above each: largest deviation "
+        f"{value:.6g} N against {exact:.6g} N: {_deviation(value, exact, total, 'N')}"
+    )
+
+
+_CHECKS = {
+    "two_spheres": _two_spheres,
+    "chain": _chain,
+    "lumped_cooling": _lumped_cooling,
+    "inclined_plane": _inclined_plane,
+    "column": _column,
+}

@@ -361,7 +361,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def phase_table(phases, simulation) -> str:
-    """The end-of-run summary: one row per phase, then the heat ledger."""
+    """The end-of-run summary: one row per phase, then the heat ledger and, for a case of
+    the verification ladder, its analytic check (:func:`coupling.api.analytic_check`)."""
     lines = ["", f"  {'phase':<18} {'steps':>7} {'simulated':>11} {'wall':>9} "
              f"{'sweeps/step':>11} {'unconverged':>11}  state"]  # fmt: skip
     for phase in phases:
@@ -380,6 +381,11 @@ def phase_table(phases, simulation) -> str:
         )
     for problem in simulation.idle:  # a scene with no physics says so (dem.run.guards)
         lines.append(f"\n  warning: {problem}")
+    from coupling.api import analytic_check  # noqa: PLC0415
+
+    check = analytic_check(simulation.case, simulation)  # a verification case's law
+    if check is not None:
+        lines.append(f"\n  {check}")
     lines.append(f"\n  run directory: {simulation.run_dir.path if simulation.run_dir else '-'}")
     return "\n".join(lines)
 
