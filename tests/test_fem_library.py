@@ -345,3 +345,32 @@ def test_advance_on_a_grid_of_steps_takes_the_one_step_length():
         solver.advance(target)
     assert set(lengths) == {0.1} and len(lengths) == 40
     assert solver.time == pytest.approx(4.0, abs=1e-12)
+
+
+def test_the_short_example_of_docs_fem_md_runs_as_written():
+    # docs/fem.md's plate example (a Robin reservoir varying along the face, dt changed
+    # midway), executed from the page's own text, so the page cannot drift from the API.
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fem.md").read_text(encoding="utf-8")
+    lines = text.split("A short example, a plate heated", 1)[1].splitlines()[1:]
+    block = []
+    for line in lines:
+        if line.startswith("    ") or (not line.strip() and not block):
+            block.append(line[4:])
+        elif not line.strip():
+            block.append("")
+        else:
+            break
+    names = {}
+    exec(compile("\n".join(block), "docs/fem.md", "exec"), names)
+    solver, probes = names["solver"], names["probes"]
+    assert solver.time == pytest.approx(3600.0, rel=1e-12)  # 600 s at 10 s, then 60 s steps
+    value = probes(solver.temperature)[0]
+    # Between the cold face (293.15 K) and the hottest reservoir (403.15 + 12.5·2 K): the
+    # maximum principle of backward Euler's M-matrix steps.
+    assert 293.15 < value < 428.15
+    flux = probes.flux(solver.temperature)[0]
+    assert flux[1] < 0.0  # the heat flows down, from the heated top to the held bottom
+    ledger = solver.ledger
+    assert abs(ledger.residual) <= ledger.bound  # the direct solver's round-off bound
