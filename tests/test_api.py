@@ -87,6 +87,10 @@ def test_every_dependency_is_pinned_in_constraints_at_its_lower_bound():
         requirement = Requirement(text)
         lower = [s.version for s in requirement.specifier if s.operator == ">="]
         assert lower == [pins[canonicalize_name(requirement.name)]], text
+    # pyproject's comment says the CI job runs the suite at those bounds: .ci/run runs
+    # tasks.sh's test task, whose set-up installs with the constraints file.
+    assert "./tasks.sh test" in (ROOT / ".ci" / "run").read_text()
+    assert "-c constraints.txt" in (ROOT / "tasks.sh").read_text()
 
 
 def _is_number(text: str) -> bool:
