@@ -469,7 +469,13 @@ class RunDirectory:
         # to the "demfem" logger, coupling.cli.main); the run's own file is its only handler.
         logger = logging.getLogger(f"demfem.run.{id(self)}")
         logger.setLevel(logging.INFO)
-        handler = logging.FileHandler(self.path / "run.log", mode=mode, encoding="utf-8")
+        # errors="backslashreplace": a path given with a byte that is not UTF-8 (Python holds
+        # it as a lone surrogate, "\udcff") is written as its escape; strict UTF-8 made every
+        # message naming the run directory a "--- Logging error ---" traceback on the
+        # console and lost the line from run.log (issue 14, finding 9).
+        handler = logging.FileHandler(
+            self.path / "run.log", mode=mode, encoding="utf-8", errors="backslashreplace"
+        )
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         logger.addHandler(handler)
         return logger

@@ -3,9 +3,11 @@ stay names, and write failures as one line."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -186,6 +188,41 @@ def test_out_naming_a_file_is_one_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "Traceback" not in err and str(target) in err
     assert target.read_text() == "x"
+
+
+def _non_utf8_run(tmp_path, monkeypatch, stdout_errors: str) -> tuple[int, Path]:
+    # stdout as the console has it: under the C, POSIX and C.UTF-8 locales Python writes
+    # with surrogateescape (the byte goes out as it came in); under other UTF-8 locales or
+    # PYTHONIOENCODING=utf-8, strict.
+    monkeypatch.setattr(
+        sys, "stdout", io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors=stdout_errors)
+    )
+    out = tmp_path / os.fsdecode(b"run_\xff")
+    return cli.main(["run", "two_spheres", "--out", str(out)]), out
+
+
+def test_an_out_path_with_a_byte_that_is_not_utf8_logs_every_line(tmp_path, monkeypatch, capfd):
+    # Finding 9: `--out` holding the byte 0xff (Python's "\udcff") ran to exit 0 but
+    # printed a "--- Logging error ---" traceback and lost run.log's last line, the one
+    # naming the directory: run.log's handler encoded strict UTF-8.
+    # capfd, not capsys: its stderr replaces what it cannot encode, as Python's own stderr
+    # (backslashreplace) does; capsys's is strict, which no console is.
+    code, out = _non_utf8_run(tmp_path, monkeypatch, "surrogateescape")
+    err = capfd.readouterr().err
+    assert code == 0 and "Logging error" not in err and "Traceback" not in err
+    last = (out / "run.log").read_text(encoding="utf-8").splitlines()[-1]
+    assert "run directory" in last and "run_\\udcff" in last  # the byte as its escape
+
+
+@pytest.mark.xfail(
+    strict=True, raises=UnicodeEncodeError,
+    reason="coupling/cli.py prints the run directory's path to a strict stdout (its owner's change)",
+)  # fmt: skip
+def test_an_out_path_that_is_not_utf8_on_a_strict_console(tmp_path, monkeypatch, capfd):
+    # The same run with a strict stdout: it ran to its end, then the summary's print of the
+    # path raised UnicodeEncodeError (exit 1, a traceback) after the whole run.
+    code, _ = _non_utf8_run(tmp_path, monkeypatch, "strict")
+    assert code == 0 and "Traceback" not in capfd.readouterr().err
 
 
 def test_force_onto_a_read_only_directory_is_one_line(tmp_path, case, monkeypatch, capsys):
