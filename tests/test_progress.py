@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import io
 import logging
+import os
 import re
+import shutil
+import subprocess
+import sys
 import time
 
 import pytest
@@ -207,3 +211,35 @@ def test_the_stepping_rate_leaves_the_compilation_out(monkeypatch):
     # Exact on this clock: samples every 0.25 s of 1-step updates 10 ms apart; the latter
     # half of the measured window holds whole steps only, so the rate is 100 to round-off.
     assert progress.stepping_rate() == pytest.approx(100.0, rel=1e-9)
+
+
+@pytest.mark.skipif(shutil.which("script") is None, reason="needs util-linux's script")
+def test_a_recorded_run_in_a_real_terminal_keeps_every_log_line_whole(tmp_path):
+    # The issue's own check: `script` records a run in a pseudo-terminal (rich then draws
+    # its bar), the recording is replayed through screen(), and every line of run.log is
+    # a whole line of the screen, in order; every other line is a bar's last state.
+    out, record = tmp_path / "run", tmp_path / "typescript"
+    command = (
+        f"{sys.executable} -m coupling.cli run chain --out {out} "
+        "--set run.progress_interval=0.02 --set heat.duration=12000"  # many log lines while the bar is shown
+    )
+    environment = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "120", "LINES": "40"}
+    environment.pop("CI", None)
+    subprocess.run(["script", "-q", "-e", "-c", command, str(record)], env=environment,
+                   stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, check=True,
+                   timeout=300)  # fmt: skip
+    raw = record.read_text(encoding="utf-8", errors="replace")
+    if raw.startswith("Script started"):
+        raw = raw.split("\n", 1)[1]
+    raw = raw.split("\nScript done", 1)[0]
+    assert "\x1b[?25l" in raw  # a bar was drawn (rich hides the cursor while it is shown)
+    shown = screen(raw.replace("\r\n", "\n"))
+    messages = [line.split(" INFO ", 1)[1] for line in
+                (out / "run.log").read_text(encoding="utf-8").splitlines()]  # fmt: skip
+    assert sum("heating (frozen): t = " in m for m in messages) >= 3
+    bar = re.compile(r"^heating\s+\[[#.]{12}\]\s+\d+%  \S+/\S+ s  elapsed .+  ETA (--|\d.*)$")
+    logged = [line for line in shown if not bar.match(line)]
+    # The run log's lines, then the summary the command prints after it.
+    assert logged[: len(messages)] == messages
+    assert any(line.strip().startswith("analytic check: steady state") for line in logged)
+    assert len(shown) - len(logged) >= 1  # the bar's last state kept its own line
