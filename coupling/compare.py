@@ -110,7 +110,8 @@ _DEM_LEDGER = ("stored", "air", "radiated", "residual")
 class ComparisonResult:
     """Both models at the common output times, and the metrics (also in ``metrics.json``).
 
-    ``times`` are heating times [s] from the freeze; ``dem_theta`` and ``fem_theta`` are
+    ``times`` are heating times [s] from the freeze (in memory; metrics.json's ``times``
+    are the run's clock, ``heating_start`` where the window opens); ``dem_theta`` and ``fem_theta`` are
     (n_times, N) θ at the particle centres (NaN for a centre outside the mesh);
     ``fem_nodes`` (n_dofs, d) are the FEM nodes and ``fem_nodal_theta``/``dem_nodal_theta``
     (n_times, n_dofs) the FEM θ and the coarse-grained DEM θ there.
@@ -236,7 +237,7 @@ def compare(
         nodes.copy(), marched.fem_nodal, marched.dem_nodal,
     )  # fmt: skip
     if run_dir is not None:
-        _write(run_dir, problem, marched, metrics, frozen.scene.time, cold, hot)
+        _write(run_dir, problem, marched, metrics, cold, hot)
     return result
 
 
@@ -456,13 +457,16 @@ def _filled(fields, centroids: np.ndarray):
 def _assemble_metrics(case, simulation, frozen, model, marched, diameter, width) -> dict:
     """Every number of the comparison except the verdict (module docstring)."""
     state, problem, grid = frozen.scene, model["problem"], model["grid"]
-    times, outputs = marched.times, simulation.heat_outputs
+    # Every time in metrics.json is on the run's clock, as heat.csv's, the state files' and
+    # the PVDs' (docs/state-format.md, One clock); heating_start is where the window opens.
+    times, outputs = marched.run_times, simulation.heat_outputs
     cold, hot = case.particles.temperature, case.punch.temperature
     metrics = centre_errors(marched.dem_theta, marched.fem_theta, times)
     metrics["coarse_grained"] = nodal_errors(
         marched.dem_nodal, marched.fem_nodal, _unit_mass(problem), times
     )
-    metrics["times"] = list(times)
+    metrics["times"] = [float(t) for t in times]
+    metrics["heating_start"] = float(marched.heating_start)
     names = list(simulation.heat.probes)
     metrics["probes"] = {
         "dem_theta": [[float(theta(row[f"T_{n}"], cold, hot)) for n in names] for row in outputs],
@@ -552,16 +556,14 @@ def _describe(boundary: dict) -> str:
     if boundary["perfect"]:
         return "imposed T"
     mean = " mean" if boundary.get("kind") == "contacts" else ""
-    return f"h{mean} = {boundary['coefficient']:.3g}"
+    return f"h{mean} = {boundary['coefficient']:.3g} {boundary.get('unit', '')}".rstrip()
 
 
-def _write(
-    run_dir: RunDirectory, problem, marched, metrics: dict, start: float, cold: float, hot: float
-) -> None:
+def _write(run_dir: RunDirectory, problem, marched, metrics: dict, cold: float, hot: float) -> None:
     """``metrics.json``, ``fem/final.vtu`` and the FEM's time series ``fem/fem.pvd`` (one VTU
-    an output: T [K], θ, the coarse-grained DEM θ and their difference), its times on the
-    scene's clock as ``vtk/particles.pvd``'s (``start``: the scene's time at the freeze),
-    so that ParaView plays both models side by side."""
+    an output: T [K], θ, the coarse-grained DEM θ and their difference), its times the
+    run's clock as ``vtk/particles.pvd``'s (``Marched.run_times``), so that ParaView plays
+    both models side by side."""
     from fem_reference import write_vtu
     from fem_reference.output import write_time_series
 
@@ -571,7 +573,7 @@ def _write(
         "temperature": marched.solver.temperature, "theta": fem, "dem_theta": dem,
         "error": fem - dem,
     })  # fmt: skip
-    write_time_series(path / "fem" / "fem.pvd", problem, start + marched.times, {
+    write_time_series(path / "fem" / "fem.pvd", problem, marched.run_times, {
         "temperature": cold + marched.fem_nodal * (hot - cold), "theta": marched.fem_nodal,
         "dem_theta": marched.dem_nodal, "error": marched.fem_nodal - marched.dem_nodal,
     })  # fmt: skip

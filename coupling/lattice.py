@@ -251,8 +251,9 @@ def _lattice_run(case: Case, run_dir: RunDirectory | None) -> dict:
     timings["fem"] = time.perf_counter() - started
     times, dem_theta, fem_theta = marched.times, marched.dem_theta, marched.fem_theta
 
-    metrics = centre_errors(dem_theta, fem_theta, times)
-    metrics["times"] = list(times)
+    metrics = centre_errors(dem_theta, fem_theta, marched.run_times)  # the run's clock
+    metrics["times"] = [float(t) for t in marched.run_times]
+    metrics["heating_start"] = float(marched.heating_start)
     metrics["max_absolute"] = float(np.abs(fem_theta[-1] - dem_theta[-1]).max())
     metrics["lattice"] = {
         "kind": lattice.kind,

@@ -108,11 +108,6 @@ def test_every_file_of_a_run_is_on_the_run_clock(run):
     assert frozen is not None and float(frozen.group(1)) == pytest.approx(start, abs=5e-4)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="coupling/compare.py (not this helper's) still writes metrics.json's times from "
-    "the freeze: it should take coupling.pipeline.Marched.run_times and heating_start",
-)
 def test_metrics_json_is_on_the_run_clock_with_the_heating_start(run):
     heat_times = _column(run / "heat.csv", "time")
     metrics = json.loads((run / "metrics.json").read_text())

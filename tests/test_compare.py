@@ -126,7 +126,10 @@ def test_heated_zone_and_regime_numbers_at_every_output(smoke):
     # Hertz contacts of 1.5 mm steel under grain loads: Bi = H/(λπR) ~ 10⁻³ ≪ 1 (DESIGN.md).
     assert 0 < regime["contact_biot"] < 0.05
     heat = metrics["punch_heat"]["per_time"]
-    assert [row["time"] for row in heat] == result.times.tolist()
+    # metrics.json on the run's clock; the in-memory result from the window's start.
+    assert [row["time"] for row in heat] == metrics["times"]
+    since = np.array(metrics["times"]) - metrics["heating_start"]
+    np.testing.assert_allclose(since, result.times, rtol=0, atol=1e-9)
     assert heat[-1]["dem"] == metrics["punch_heat"]["dem"] and heat[0]["dem"] == 0.0
 
 
