@@ -149,9 +149,14 @@ def test_deposition_is_reproducible_from_the_seed():
     )
 
 
-def test_progress_lines_give_the_estimated_time_to_go(tmp_path):
+def test_progress_lines_give_the_estimated_time_to_go(tmp_path, monkeypatch):
     # A progress line at every step: the deposition and punching may stop early at rest, so
     # their estimate is an upper bound ("≤"); the frozen heating runs its full duration.
+    # The bar measures its rate over 2 ms here, not 0.25 s: on an idle machine the whole
+    # deposition took less than 0.25 s and no line had a rate (a flaky failure).
+    import dem.progress
+
+    monkeypatch.setattr(dem.progress, "_SAMPLE", 0.002)
     case = checkpoint_runs.small_case("run.progress_interval=1e-6")
     run_dir = RunDirectory(tmp_path / "run", case)
     Simulation(case, build_scene(case), run_dir).run()
@@ -159,13 +164,13 @@ def test_progress_lines_give_the_estimated_time_to_go(tmp_path):
     lines = (run_dir.path / "run.log").read_text().splitlines()
     deposition = [line for line in lines if " deposition: t = " in line]
     heating = [line for line in lines if " heating (frozen): t = " in line]
-    # "ETA --" until the bar has measured its rate (dem.progress: 0.25 s of steps).
+    # "ETA --" until the bar has measured its rate (dem.progress._SAMPLE of steps).
     assert deposition and all("; ETA " in line for line in deposition)
     assert all("; ETA ≤" in line for line in deposition if not line.endswith("; ETA --"))
     assert heating and all("; ETA " in line and "≤" not in line for line in heating)
     # The steps/s are the bar's stepping rate (the compilation left out): none before it is
-    # measured, a number after; the first 0.25 s of steps (about 100 at 2-3 ms a step)
-    # give no rate, and the smoke's 300-grain deposition takes a few hundred.
+    # measured (the first line: one update, no sample yet), a number after (the smoke's
+    # deposition takes hundreds of steps, far more than 2 ms).
     rates = [re.search(r"step \d+, (\S+) steps/s", line).group(1) for line in deposition]
     assert rates[0] == "--" and rates[-1] != "--" and float(rates[-1]) > 0
 
