@@ -25,7 +25,15 @@ such a rate :meth:`Progress.eta` uses the whole elapsed time,
 ``ETA --``.
 The estimate is honest for loops of steady cost (the heating, the FEM march) and an upper
 bound for a phase that may stop early (a bed coming to rest before its time limit), which
-the bar says by prefixing ``≤``.
+the bar says by prefixing ``≤``. Where such a phase has an expected end (a punch driven to
+its depth at a known speed, then held until the bed is at rest), the bar and the estimate
+run to it, with the limit as the bound beside it::
+
+    punching  [######......]  50%  0.16/0.32 s (≤2 s)  elapsed 3 s  ETA 3 s (≤37 s)
+
+On the flagship the phase ends at rest at 0.335 s of its 2 s limit: an estimate to the
+limit was 2.5 to 3.9 times the time the phase still took after its first 10 % of steps
+(two recordings, docs/report.md), the bar ending at 17 %.
 """
 
 from __future__ import annotations
@@ -121,6 +129,11 @@ class Progress:
         (:func:`console`). Nothing is drawn unless it is a terminal.
     start : the value of ``done`` when the bar starts (a loop resumed from a checkpoint):
         the rate is measured from there, never from 0
+    expected : the value of ``done`` the loop is expected to end at, before ``total`` (a
+        phase that may stop early: the end of a punch's drive plus the steps of the rest
+        test); the bar's fraction and the estimate run to it, ``total`` shown as the
+        bound beside (``ETA 3 s (≤37 s)``); once ``done`` passes it, the estimate is to
+        ``total``, an upper bound. None (or a value outside (start, total)): to ``total``
 
     Use as a context manager (``with Progress("FEM", 120.0, "s") as bar: bar.update(t)``),
     or call :meth:`close` at the end.
@@ -135,6 +148,7 @@ class Progress:
         may_stop_early: bool = False,
         stream: TextIO | None = None,
         start: float = 0.0,
+        expected: float | None = None,
     ) -> None:
         self.label = label
         self.total = float(total)
@@ -151,6 +165,8 @@ class Progress:
         self.started = time.perf_counter()
         self.start = float(start)
         self.done = self.start
+        inside = expected is not None and self.start < float(expected) < self.total
+        self.expected = float(expected) if inside else None
         self._updates = 0
         self._samples: deque[tuple[float, float]] = deque()  # (wall time, done)
         self._first_sample = 0.0
@@ -190,11 +206,18 @@ class Progress:
         least _SAMPLE s of wall time)."""
         return bool(self._samples) and now - self._first_sample >= _SAMPLE
 
+    def _before_expected(self) -> bool:
+        return self.expected is not None and self.done < self.expected
+
     def eta(self) -> float | None:
-        """Estimated wall time to go [s]; None before anything is done."""
+        """Estimated wall time to go [s], to ``expected`` while before it, else to
+        ``total``; None before anything is done."""
+        return self._eta_to(self.expected if self._before_expected() else self.total)
+
+    def _eta_to(self, target: float) -> float | None:
         if self.total <= 0:
             return None
-        left = max(self.total - self.done, 0.0)
+        left = max(target - self.done, 0.0)
         if left == 0.0 and self.done > self.start:
             return 0.0
         rate = self.rate()
@@ -209,6 +232,8 @@ class Progress:
         eta = self.eta() if measured else None
         if eta is None:
             return "ETA --"
+        if self._before_expected():
+            return f"ETA {format_seconds(eta)} (≤{format_seconds(self._eta_to(self.total))})"
         return f"ETA {'≤' if self.may_stop_early else ''}{format_seconds(eta)}"
 
     def update(self, done: float) -> None:
@@ -255,12 +280,15 @@ class Progress:
         atexit.register(self.close)
 
     def line(self) -> str:
-        """The bar as text."""
-        fraction = min(max(self.done / self.total, 0.0), 1.0) if self.total > 0 else 1.0
+        """The bar as text (with ``expected``: its fraction of that, the limit beside)."""
+        end = self.expected if self.expected is not None else self.total
+        fraction = min(max(self.done / end, 0.0), 1.0) if end > 0 else 1.0
         filled = int(round(fraction * _WIDTH))
+        unit = f" {self.unit}" if self.unit else ""
+        bound = f" (≤{self.total:.4g}{unit})" if self.expected is not None else ""
         return (
             f"{self.label:<9} [{'#' * filled}{'.' * (_WIDTH - filled)}] {100 * fraction:3.0f}%  "
-            f"{self.done:.4g}/{self.total:.4g}{(' ' + self.unit) if self.unit else ''}  "
+            f"{self.done:.4g}/{end:.4g}{unit}{bound}  "
             f"elapsed {format_seconds(self.elapsed)}  {self.eta_text()}"
         )
 
@@ -294,10 +322,13 @@ class BarSlot:
         *,
         may_stop_early: bool = False,
         start: float = 0.0,
+        expected: float | None = None,
     ) -> Progress:
         """Close the bar shown, if any, and show a new :class:`Progress` (same arguments)."""
         self.close()
-        self.bar = Progress(label, total, unit, may_stop_early=may_stop_early, start=start)
+        self.bar = Progress(
+            label, total, unit, may_stop_early=may_stop_early, start=start, expected=expected
+        )
         return self.bar
 
     def close(self) -> None:

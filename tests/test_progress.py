@@ -243,3 +243,30 @@ def test_a_recorded_run_in_a_real_terminal_keeps_every_log_line_whole(tmp_path):
     assert logged[: len(messages)] == messages
     assert any(line.strip().startswith("analytic check: steady state") for line in logged)
     assert len(shown) - len(logged) >= 1  # the bar's last state kept its own line
+
+
+def test_an_expected_end_before_the_limit_is_what_the_bar_and_the_eta_run_to(monkeypatch):
+    # The flagship's punching: a 2 s limit, a drive that ends (with the rest test) at
+    # 0.32 s. On a clock of our own the loop steps 0.01 s of simulated time per 0.1 s of
+    # wall time, so after 0.16 s done, 0.16 s are left to the expected end (1.6 s of wall
+    # time) and 1.84 s to the limit (18.4 s): exact to round-off on this clock.
+    now = [0.0]
+    monkeypatch.setattr(dem.progress.time, "perf_counter", lambda: now[0])
+    bar = Progress("punching", 2.0, "s", may_stop_early=True, stream=io.StringIO(),
+                   expected=0.32)  # fmt: skip
+    for k in range(1, 17):
+        now[0] += 0.1
+        bar.update(0.01 * k)
+    assert bar.eta() == pytest.approx(1.6, rel=1e-9)
+    assert bar.eta_text() == "ETA 2 s (≤18 s)"
+    assert "[######......]  50%  0.16/0.32 s (≤2 s)" in bar.line()
+    # Past the expected end (the bed not yet at rest) the estimate is to the limit again,
+    # an upper bound; the bar stays full.
+    for k in range(17, 35):
+        now[0] += 0.1
+        bar.update(0.01 * k)
+    assert bar.eta() == pytest.approx((2.0 - 0.34) / 0.1, rel=1e-9)
+    assert bar.eta_text() == "ETA ≤17 s"
+    assert "[############] 100%  0.34/0.32 s (≤2 s)" in bar.line()
+    # An expected end outside (start, total) is no expected end.
+    assert Progress("loop", 2.0, "s", stream=io.StringIO(), expected=2.0).expected is None
