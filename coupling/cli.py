@@ -516,7 +516,14 @@ def summary_table(metrics: dict, baseline=None, strict: bool = False) -> str:
             + ", ".join(f"{v:.3g}" for v in levels["max_absolute"])
         )
     if metrics.get("radiation_over_convection") is not None:
-        off = "" if metrics.get("radiation", True) else " (radiation is off in this run)"
+        # DESIGN.md: every run reports how large radiation would be; where it is off, the
+        # ratio is heat neither model carries, and the line says so.
+        off = (
+            ""
+            if metrics.get("radiation", True)
+            else " (radiation is off in this run: heat neither model carries; heat.radiation = true "
+            "turns it on)"
+        )
         lines.append(
             "  radiation / convection at the punch temperature: "
             f"{_number(metrics['radiation_over_convection'])}{off}"

@@ -291,3 +291,19 @@ def test_demfem_case_says_what_a_zero_means_and_stays_valid_toml(capsys):
     assert "restitution = 0.0\n" in text
     # The comments change no value: the printed case is the resolved case.
     assert tomllib.loads(text) == json.loads(json.dumps(load_case(FLAGSHIP).resolved))
+
+
+def test_the_radiation_ratio_of_a_run_without_radiation_says_what_it_is():
+    # Issue 17 item 6: "radiation / convection … 5.11" printed in a run with radiation off.
+    # The ratio is kept (DESIGN.md: every run reports it) and says it is heat neither
+    # model carries, and how to turn it on.
+    from coupling.cli import summary_table
+
+    final = {"relative_l2": 0.7, "relative_linf": 0.6, "mean_absolute": 0.001}
+    off = summary_table({"final": final, "radiation_over_convection": 5.11, "radiation": False})
+    line = next(row for row in off.splitlines() if "radiation / convection" in row)
+    assert "5.11" in line and "radiation is off in this run" in line
+    assert "neither model carries" in line and "heat.radiation = true" in line
+    on = summary_table({"final": final, "radiation_over_convection": 5.11, "radiation": True})
+    line = next(row for row in on.splitlines() if "radiation / convection" in row)
+    assert line.strip() == "radiation / convection at the punch temperature: 5.11"
