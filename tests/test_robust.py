@@ -231,6 +231,42 @@ def test_a_ledger_that_does_not_close_or_is_not_finite_is_named():
     )
 
 
+def test_a_ledger_that_moved_no_heat_closes_to_its_round_off():
+    # The frictionless flagship smoke (finding 3): the punch never touches the bed, so the
+    # ledger moves only round-off (4e-11 J) while the stored term is a difference of
+    # absolute temperatures of a content of 1.67e4 J. Its measured residual, -1.74e-12 J
+    # of 1.69e-11 J after 468 steps, was beyond the old floor (1e-12 J + 1e-6 of the
+    # scale): exit 4, "the heat ledger does not close", instead of the run and its warnings.
+    from dem.thermal import EnergyLedger
+
+    measured = EnergyLedger(reservoirs={"punch": 0.0}, stored=-1.74e-12, moved=1.69e-11)
+    assert guards.ledger_problem(measured, content=1.673e4, steps=468) is None
+    assert guards.ledger_problem(measured) is not None  # no content: the floor alone
+    # A flow counted wrong is still caught: a part in a million of 10 J moved.
+    wrong = EnergyLedger(reservoirs={"punch": 10.0}, stored=10.0 + 2e-5, moved=10.0)
+    assert "does not close" in guards.ledger_problem(wrong, content=1.673e4, steps=500)
+    # The floor is ε per step of the content (the drift measured: 0.035 ε a step).
+    floor = guards.LEDGER_FLOOR + np.finfo(float).eps * 1.673e4 * 1001
+    near = EnergyLedger(stored=0.99 * floor)
+    assert guards.ledger_problem(near, content=1.673e4, steps=1000) is None
+    assert guards.ledger_problem(EnergyLedger(stored=1.01 * floor), content=1.673e4, steps=1000)
+
+
+@pytest.mark.slow
+def test_the_frictionless_flagship_runs_and_says_it_has_no_physics(tmp_path, capsys):
+    # Finding 3 at the command line (about 1 min wall, 20 s CPU): before issue 14 exit 0
+    # and silent; then exit 4 on a ledger "not closing" to round-off (above); now exit 0
+    # with both warnings in run.log and in the summary.
+    out = tmp_path / "run"
+    code = main(["run", "punch_2d", "--smoke", "--out", str(out),
+                 "--set", "contact_laws.friction=0", "--set", "output.vtu=false"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    log = (out / "run.log").read_text()
+    for warning in ("the punch carries no force", "the punch delivered no heat"):
+        assert warning in log and warning in captured.out
+
+
 def test_a_temperature_gone_nan_stops_the_heating(monkeypatch, tmp_path):
     simulation = start_run(small_case(), tmp_path / "run")
     real = simulation.__class__._heat_step

@@ -39,6 +39,7 @@ __all__ = [
     "EXIT_WRITE_FAILED",
     "LEDGER_BOUND",
     "LEDGER_FLOOR",
+    "LEDGER_ROUNDOFF",
     "OVERLAP_WARNING",
     "REACH_LIMIT",
     "STEP_CHECKS",
@@ -76,6 +77,15 @@ REACH_LIMIT = 0.8
 LEDGER_BOUND = 1e-6
 #: ... plus this many joules: a ledger that has moved no heat yet has a zero scale.
 LEDGER_FLOOR = 1e-12
+#: ... plus this fraction of the bed's heat content Σ C_i |T_i| [J] per heat step (sub-steps
+#: counted): the stored term is Σ C_i (T_i − T_i⁰) of absolute temperatures, each held to
+#: an ulp (ε·T, ε = 2.2e-16) and rounded again at every step, so a ledger that moved almost
+#: no heat closes only to about ε·content·steps, however right its flows. Measured on the
+#: frictionless flagship smoke (`contact_laws.friction = 0`: the punch never touches the
+#: bed, 4e-11 J moved, content 1.67e4 J): the residual grew steadily, by 0.035 ε·content a
+#: frozen step (-5.1e-12 J after 40), which the floor alone called "does not close" (exit
+#: 4). One ε a step: 28 times that drift; 2.2e-11 of the content after 1e5 steps.
+LEDGER_ROUNDOFF = float(np.finfo(np.float64).eps)
 
 
 @dataclass(frozen=True)
@@ -225,10 +235,21 @@ def non_finite_temperature(temperature: np.ndarray) -> str | None:
     return None
 
 
-def ledger_problem(ledger, bound: float | None = None) -> str | None:
+def ledger_problem(
+    ledger, bound: float | None = None, content: float = 0.0, steps: int = 0
+) -> str | None:
     """What is wrong with an energy ledger (:class:`dem.thermal.EnergyLedger`): a term
     that is not finite, or a residual (stored − supplied) beyond ``bound`` (default
-    :data:`LEDGER_BOUND`) of its scale; None when it closes. Checked at every heat output.
+    :data:`LEDGER_BOUND`) of its scale plus the round-off floor (:data:`LEDGER_FLOOR` +
+    :data:`LEDGER_ROUNDOFF` · ``content`` · (``steps`` + 1)); None when it closes.
+    Checked at every heat output.
+
+    Parameters
+    ----------
+    ledger : the ledger [J]
+    bound : the residual allowed, as a fraction of the ledger's scale [-]
+    content : the bed's heat content Σ C_i max(|T_i|, |T_i⁰|) [J] (0: no round-off floor)
+    steps : the heat steps taken, their explicit sub-steps counted
     """
     bound = LEDGER_BOUND if bound is None else bound
     terms = {
@@ -241,7 +262,8 @@ def ledger_problem(ledger, bound: float | None = None) -> str | None:
         if not math.isfinite(value):
             return f"the heat ledger's {name} term is {value} J"
     scale = ledger.scale
-    if abs(ledger.residual) > bound * scale + LEDGER_FLOOR:
+    floor = LEDGER_FLOOR + LEDGER_ROUNDOFF * content * (steps + 1)
+    if abs(ledger.residual) > bound * scale + floor:
         return (
             f"the heat ledger does not close: residual {ledger.residual:.3g} J of "
             f"{scale:.3g} J, more than {bound:g} of it (a heat flow counted wrong)"

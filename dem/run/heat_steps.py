@@ -22,7 +22,7 @@ from dem.run import guards
 from dem.run.writers import CsvWriter, FrameWriter, HeatOutputs
 from dem.scene import Scene
 
-__all__ = ["HeatSteps"]
+__all__ = ["HeatSteps", "heat_content"]
 
 
 class HeatSteps:
@@ -95,7 +95,12 @@ class HeatSteps:
 
     def output(self) -> None:
         """A heat output now (module docstring); RunError if the ledger does not close."""
-        problem = guards.ledger_problem(self.heat.stepper.ledger)
+        stepper = self.heat.stepper
+        problem = guards.ledger_problem(
+            stepper.ledger,
+            content=heat_content(self.scene, stepper.initial),
+            steps=stepper.steps * stepper.max_substeps,  # at most the sub-steps taken
+        )
         if problem is not None:
             where = self.frames.write_last_good(self.scene)
             raise RunError(
@@ -109,3 +114,11 @@ class HeatSteps:
         entry = self.outputs.add(row, self.scene.bodies.temperature, heat_time)
         self.frame(heat_output=True)
         self.notify("on_heat_output", entry)
+
+
+def heat_content(scene: Scene, initial: np.ndarray) -> float:
+    """Σ C_i max(|T_i|, |T_i⁰|) [J]: the size of the numbers the ledger's stored term is a
+    difference of (its round-off floor, :data:`dem.run.guards.LEDGER_ROUNDOFF`)."""
+    bodies = scene.bodies
+    magnitude = np.maximum(np.abs(bodies.temperature), np.abs(initial))
+    return float(np.sum(bodies.heat_capacity * magnitude))
