@@ -72,17 +72,11 @@ def _pvd_times(path: Path) -> list[float]:
     return [float(d.get("timestep")) for d in ElementTree.parse(path).getroot().iter("DataSet")]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="coupling/compare.py writes fem/fem.pvd at freeze + heating time, which rounds "
-    "differently from the DEM's clock in the last bits (14 of 25 outputs on the flagship): "
-    "ParaView then shows the FEM's previous frame at those DEM frames; the fix is to write "
-    "the series at marched.run_times (report verify17)",
-)
 def test_the_fem_series_times_are_the_particles_frames_exactly(run):
     # ParaView (and pyvista's PVDReader) match time steps exactly: a FEM output 1e-14 s
     # after the particles' frame is a separate step, and at the frame's time the FEM
-    # shows its previous output. So the FEM's times must be the DEM's frames bit for bit.
+    # shows its previous output (14 of the flagship's 25 outputs, when the series was
+    # written at freeze + heating time). So the FEM's times are the DEM's frames bit for bit.
     frames = set(_pvd_times(run / "vtk" / "particles.pvd"))
     fem = _pvd_times(run / "fem" / "fem.pvd")
     assert len(fem) == 5  # 0, 5, …, 20 s of heating
