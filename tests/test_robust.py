@@ -10,6 +10,7 @@ line and the checkpoint stays resumable; SIGTERM stops a run like Ctrl-C.
 from __future__ import annotations
 
 import errno
+import os
 import shutil
 import signal
 from pathlib import Path
@@ -325,6 +326,107 @@ def test_a_full_disk_mid_run_is_one_line_and_the_run_resumes(monkeypatch, tmp_pa
     resumed.run()
     resumed.run_dir.close()
     assert_same_run(checkpoint_runs.straight(), resumed)
+
+
+def _read_only_mid_punching(path, make_read_only):
+    """The small run into ``path``; at 40 steps into the punching a checkpoint, then
+    ``make_read_only()`` (state/ and vtk/ refuse writes from then on). Returns the error."""
+    simulation = start_run(small_case(), path)
+    armed = []
+
+    def arm(sim):
+        if sim.where[1:] == ("punching", 40) and not armed:
+            sim.write_checkpoint()
+            armed.append(make_read_only())
+
+    simulation.add_observer(at_clean_points(arm))
+    with pytest.raises(guards.WriteError) as error:
+        simulation.run()
+    simulation.run_dir.close()
+    return error.value, armed
+
+
+def _resumes_to_the_straight_run(path):
+    resumed = Simulation.resume(path)
+    resumed.run()
+    resumed.run_dir.close()
+    assert_same_run(checkpoint_runs.straight(), resumed)
+
+
+def test_a_read_only_state_directory_mid_run_is_one_line_and_resumes(monkeypatch, tmp_path):
+    # The read-only fault of docs/stress.md. As root a chmod does not bind (the run went
+    # on), so this twin makes HDF5's open fail as a read-only disk makes it fail
+    # (OSError EROFS on the atomic writer's temporary, raised by h5py.File), and everything
+    # after it is the real path: dem.io.state.write_state's InputError, the run's
+    # guards.write_failure, the last checkpoint kept. Its kernel-enforced sibling (a
+    # read-only bind mount, which binds root too) is the next test.
+    import dem.io.state as state
+
+    path = tmp_path / "run"
+    real = state.h5py.File
+
+    def refuse(name, mode="r", *args, **kwargs):
+        if mode == "w" and Path(name).parent == path / "state":
+            raise OSError(errno.EROFS, "Read-only file system", str(name))
+        return real(name, mode, *args, **kwargs)
+
+    error, _ = _read_only_mid_punching(
+        path, lambda: monkeypatch.setattr(state.h5py, "File", refuse)
+    )
+    # One line naming the file the run was writing (not its temporary) and the cause.
+    assert "\n" not in str(error) and "(Read-only file system)" in str(error)
+    assert f"cannot write {path / 'state' / 'state_000150.h5'} " in str(error)
+    monkeypatch.undo()
+    assert not list((path / "state").glob(".*.tmp"))
+    _resumes_to_the_straight_run(path)
+
+
+def _bind_read_only(folder: Path) -> bool:
+    # mount --bind then remount,bind,ro: EROFS for root too; needs CAP_SYS_ADMIN.
+    import subprocess
+
+    for command in (
+        ["mount", "--bind", folder, folder],
+        ["mount", "-o", "remount,bind,ro", folder],
+    ):
+        if subprocess.run(command, capture_output=True).returncode != 0:
+            subprocess.run(["umount", folder], capture_output=True)
+            return False
+    return True
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not (hasattr(os, "geteuid") and os.geteuid() == 0 and shutil.which("mount")),
+    reason="a read-only bind mount needs root (CAP_SYS_ADMIN)",
+)
+def test_a_really_read_only_state_directory_mid_run(tmp_path):
+    import subprocess
+
+    path = tmp_path / "run"
+    mounted = []
+
+    def read_only():
+        for folder in (path / "state", path / "vtk"):
+            if not _bind_read_only(folder):
+                return False
+            mounted.append(folder)
+        return True
+
+    try:
+        error, armed = _read_only_mid_punching(path, read_only)
+    except BaseException:
+        if not mounted:  # the mount was refused (no CAP_SYS_ADMIN): the twin above stands
+            pytest.skip("mount --bind refused here")
+        raise
+    finally:
+        for folder in reversed(mounted):
+            subprocess.run(["umount", folder], check=True)
+    assert armed == [True]
+    assert f"cannot write {path / 'state' / 'state_000150.h5'} (Read-only file system)" in str(
+        error
+    )
+    _resumes_to_the_straight_run(path)
 
 
 def test_a_state_file_the_disk_has_no_room_for_is_refused(monkeypatch, tmp_path):

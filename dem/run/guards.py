@@ -23,6 +23,8 @@ limits, with no state of its own; the simulation raises, warns or stops on what 
 from __future__ import annotations
 
 import math
+import os
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -300,6 +302,10 @@ def idle_heating(scene: Scene, heat) -> str | None:
 
 
 # ---------------------------------------------------------------------- write failures
+#: The name dem.io.state.atomic_target gives its temporary file, around the target's name.
+_TEMPORARY = re.compile(r"^\.(.+)\.\d+\.[0-9a-f]+\.tmp$")
+
+
 def write_failure(error: BaseException) -> WriteError | None:
     """The :class:`WriteError` for an OSError raised while writing an output (directly,
     or as the cause of the InputError :func:`dem.io.state.write_state` raises), as one
@@ -308,6 +314,11 @@ def write_failure(error: BaseException) -> WriteError | None:
     if not isinstance(cause, OSError):
         return None
     name = cause.filename if cause.filename is not None else getattr(error, "field", "?")
+    # The file the run was writing, not the atomic writer's temporary beside it
+    # (dem.io.state.atomic_target: ".state_000150.h5.<pid>.<hex>.tmp" on a read-only disk).
+    temporary = _TEMPORARY.match(os.path.basename(str(name)))
+    if temporary is not None:
+        name = os.path.join(os.path.dirname(str(name)), temporary.group(1))
     reason = cause.strerror or str(cause)
     return WriteError(
         f"cannot write {name} ({reason}); checkpoints are written atomically, so the last "
