@@ -118,7 +118,9 @@ def load_points(folder: Path) -> list[Point]:
                 drive=settings.get("punch.drive", "velocity"),
                 conductivity=settings.get("compare.conductivity", "affine"),
                 boundary=settings.get("compare.boundary", "contacts"),
-                times=np.array([row["time"] for row in regime]),
+                # Time since heating start: metrics.json is on the run's clock since
+                # heating_start was recorded (older points hold the derived axis already).
+                times=np.array([row["time"] for row in regime]) - m.get("heating_start", 0.0),
                 ell=np.array([_number(row["penetration_dem_diameters"]) for row in regime]),
                 ell_fem=np.array([_number(row["penetration_fem_diameters"]) for row in regime]),
                 heated=np.array([row["heated_particles"] for row in regime], dtype=float),
