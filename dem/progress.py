@@ -172,6 +172,11 @@ class Progress:
         self._first_sample = 0.0
         self._drawn = 0.0
         self._live: Live | None = None
+        if self.interactive:
+            # Shown at once, its elapsed time ticking (the live line's own redraws): a
+            # loop's first step may compile for a minute (an empty numba cache: 48 s on
+            # the flagship), which a bar drawn at the first update left a silent terminal.
+            self._open_live()
 
     @property
     def elapsed(self) -> float:

@@ -270,3 +270,16 @@ def test_an_expected_end_before_the_limit_is_what_the_bar_and_the_eta_run_to(mon
     assert "[############] 100%  0.34/0.32 s (≤2 s)" in bar.line()
     # An expected end outside (start, total) is no expected end.
     assert Progress("loop", 2.0, "s", stream=io.StringIO(), expected=2.0).expected is None
+
+
+def test_the_bar_is_shown_before_the_first_step_ends(monkeypatch):
+    # With an empty numba cache the flagship's first punching step compiles for 48 s: the
+    # bar drawn at its first update left the terminal silent all that time. Now it is shown
+    # when the loop starts, at 0 % with no estimate, its elapsed time ticking.
+    stream = Terminal()
+    bar = Progress("punching", 2.0, "s", may_stop_early=True, stream=stream)
+    time.sleep(1.2)  # the live line redraws itself twice a second: elapsed 1 s
+    shown = screen(stream.getvalue())
+    bar.close()
+    assert len(shown) == 1
+    assert re.match(r"punching  \[\.{12}\]   0%  0/2 s  elapsed 1 s  ETA --$", shown[0])
