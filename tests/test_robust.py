@@ -295,6 +295,20 @@ def test_a_punch_that_never_reaches_the_bed_is_warned(tmp_path):
     simulation.run_dir.close()
     assert any("the punch carries no force" in line for line in simulation.idle)
     assert "the punch carries no force" in (tmp_path / "run" / "run.log").read_text()
+    assert "never touched the bed" in simulation.idle[0]
+
+
+def test_a_punch_the_bed_relaxed_away_from_is_not_said_never_to_touch_it():
+    # The small run's punch bears on the bed during its drive (the ledger's punch term is
+    # > 0 J), but the 40 grains relax from under the held punch by its end: the warning
+    # said "it does not touch the bed", the last step's force being all it looked at.
+    straight = checkpoint_runs.straight()
+    assert straight.progress.punch_peak_force > 0.0
+    assert straight.heat.stepper.ledger.reservoirs["punch"] > 0.0
+    assert (
+        len(straight.idle) == 1 and "the bed relaxed away from the held punch" in straight.idle[0]
+    )
+    assert "never" not in straight.idle[0]
 
 
 # ---------------------------------------------------------------- finding 5: write failures

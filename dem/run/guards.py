@@ -274,16 +274,25 @@ def ledger_problem(
 
 
 # ---------------------------------------------------------------------- no physics
-def idle_punch(report: StepReport | None) -> str | None:
-    """A punch that carries no force at the end of its drive (the bed slumped away from
-    it — ``contact_laws.friction = 0`` —, or it never reached the bed), as a warning; None
-    when it bears on the bed."""
+def idle_punch(report: StepReport | None, peak_force: float = 0.0) -> str | None:
+    """A punch that carries no force at the end of its drive, as a warning; None when it
+    bears on the bed. ``peak_force`` [N], the largest force it carried during the drive,
+    says which: it never touched the bed (the bed slumped away from it —
+    ``contact_laws.friction = 0`` —, or it stopped short), or the bed relaxed away from a
+    punch held in place, whose frozen network then conducts nothing from it."""
     if report is None or report.punch_force > 0.0:
         return None
+    force = abs(report.punch_force)
+    if peak_force > 0.0:
+        return (
+            f"punching: the punch carries no force at the end of its drive ({force:.3g} N; up "
+            f"to {peak_force:.3g} N during it): the bed relaxed away from the held punch, so "
+            "no heat passes from it by contact once the mechanics is frozen"
+        )
     return (
-        "punching: the punch carries no force at the end of its drive (punch force "
-        f"{abs(report.punch_force):.3g} N): it does not touch the bed (a frictionless bed slumps "
-        "away from it), so no heat passes from it by contact"
+        f"punching: the punch carries no force at the end of its drive and never did ({force:.3g} "
+        "N): it never touched the bed (a frictionless bed slumps away from it, or the drive "
+        "stops short of it), so no heat passes from it by contact"
     )
 
 

@@ -126,6 +126,7 @@ class RunProgress:
     loop : the running loop, or None between two stages
     phases : the summary of every phase so far
     punch_at_rest : whether the last mechanical phase ended at rest (the freeze needs it)
+    punch_peak_force : the largest force the driven punch carried so far [N]
     last_report : the last NSCD step's report, or None
     """
 
@@ -133,6 +134,7 @@ class RunProgress:
     loop: Loop | None = None
     phases: list[PhaseSummary] = field(default_factory=list)
     punch_at_rest: bool = True
+    punch_peak_force: float = 0.0
     last_report: StepReport | None = None
 
     def open_loop(self, name: str, now: float) -> tuple[PhaseSummary, Loop, bool]:
@@ -145,6 +147,10 @@ class RunProgress:
             self.loop = Loop(name, start_time=now)
         self.loop.resumed_at = time.perf_counter()
         return self.phases[-1], self.loop, fresh
+
+    def bore(self, force: float) -> None:
+        """Keep the largest force [N] the driven punch carried (:attr:`punch_peak_force`)."""
+        self.punch_peak_force = max(self.punch_peak_force, force)
 
     @property
     def where(self) -> tuple[str, str | None, int]:
@@ -166,6 +172,7 @@ class RunProgress:
             "loop": None if self.loop is None else self.loop.state(),
             "phases": [phase.state() for phase in self.phases],
             "punch_at_rest": self.punch_at_rest,
+            "punch_peak_force": self.punch_peak_force,
             "last_report": None if report is None else {**vars(report)},
         }
 
@@ -185,6 +192,7 @@ class RunProgress:
         self.loop = None if state["loop"] is None else Loop.from_state(state["loop"])
         self.phases = [PhaseSummary.from_state(phase) for phase in state["phases"]]
         self.punch_at_rest = bool(state["punch_at_rest"])
+        self.punch_peak_force = float(state.get("punch_peak_force", 0.0))  # older checkpoints
         report = state["last_report"]
         if report is not None:
             # Fields this version does not know are dropped.

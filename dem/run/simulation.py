@@ -319,7 +319,7 @@ class Simulation:
             self.progress.punch_at_rest = self.advance(
                 "punching", drive_punch=True, limit=duration, heat=True
             ).at_rest
-            self._say_if_idle(guards.idle_punch(self.last_report))
+            self._say_if_idle(guards.idle_punch(self.last_report, self.progress.punch_peak_force))
         elif plan["motion"]:
             self.progress.punch_at_rest = self.advance(
                 "mechanics", drive_punch=False, limit=duration, heat=True, until_rest=False
@@ -402,6 +402,8 @@ class Simulation:
             report = nscd_step(self.scene, self.detector, parameters)
             self.progress.last_report = report
             self._check_blow_up(report, snapshot, name)
+            if drive_punch:  # did it ever bear on the bed (guards.idle_punch)
+                self.progress.bore(report.punch_force)
             summary.steps += 1
             summary.sweeps += report.iterations
             if not report.converged:
