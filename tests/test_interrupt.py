@@ -31,12 +31,18 @@ from dem.run import Simulation
 def ctrl_c_as_a_terminal_has_it():
     # A suite started in the background of a non-interactive shell (nohup, `&`, some CI
     # runners) inherits SIGINT ignored, and the run then rightly leaves it alone
-    # (dem.run.interrupt): these tests are about a process whose Ctrl-C works, so they give
-    # it Python's default handler, and put back what was there.
+    # (dem.run.interrupt); one started from a thread that blocks SIGINT inherits it
+    # *blocked*, and a raised SIGINT then waits undelivered: both made these tests fail as
+    # "DID NOT RAISE" (the second reproduced by starting pytest from a parent with SIGINT
+    # in its mask). These tests are about a process whose Ctrl-C works, so they give it
+    # Python's default handler and an unblocked SIGINT, and put back what was there.
     previous = signal.getsignal(signal.SIGINT)
     if previous is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    blocked = signal.SIGINT in signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
     yield
+    if blocked:
+        signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT])
     signal.signal(signal.SIGINT, previous)
 
 
@@ -111,28 +117,53 @@ def test_a_second_ctrl_c_stops_inside_the_step_and_the_last_checkpoint_is_kept(
     assert_same_run(checkpoint_runs.straight(), resumed)
 
 
+def test_a_blocked_sigint_is_said(tmp_path):
+    # The run installs its handler but says the signal cannot reach it (run.log).
+    signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT])
+    try:
+        simulation = start_run(small_case("heat.enabled=false", "run.duration=0.001"), tmp_path)
+        simulation.run()
+        simulation.run_dir.close()
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    assert "SIGINT is blocked in this process" in (tmp_path / "run.log").read_text()
+
+
 @pytest.mark.slow
 def test_ctrl_c_in_the_frozen_heating(monkeypatch, tmp_path):
     # The frozen heating has no NSCD step: the stop request is honoured between heat steps.
-    # Its preconditions, said rather than failed as "DID NOT RAISE": SIGINT is a plain
-    # process's (an earlier test leaving a handler of its own makes the run leave SIGINT to
-    # it), and the run reaches the frozen heating at all.
+    # What this run itself did is recorded, so that a failure says which precondition
+    # failed rather than "DID NOT RAISE": SIGINT a plain process's and unblocked (the
+    # fixture), this run's frozen heating reached at its step 4, the handler the run
+    # installed in place when the signal was raised, the stop then requested.
     handler = signal.getsignal(signal.SIGINT)
     assert handler is signal.default_int_handler or handler is signal.SIG_DFL, (
         f"an earlier test left SIGINT handled by {handler!r}"
     )
-    assert "heating (frozen)" in [phase.name for phase in checkpoint_runs.straight().phases]
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
     path = tmp_path / "run"
     simulation = start_run(small_case(), path)
+    seen = {"frozen steps": [], "handler": None, "requested": None}
 
     def interrupt(sim):
-        if sim.where[1:] == ("heating (frozen)", 4):
-            signal.raise_signal(signal.SIGINT)
+        at = sim.where[1:]
+        if at[0] == "heating (frozen)":
+            seen["frozen steps"].append(at[1])
+        if at == ("heating (frozen)", 4):
+            seen["handler"] = signal.getsignal(signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # handled before it returns (main thread)
+            seen["requested"] = sim._stop.requested
 
     simulation.add_observer(at_clean_points(interrupt))
-    with pytest.raises(KeyboardInterrupt):
+    try:
         simulation.run()
+        stopped = False
+    except KeyboardInterrupt:
+        stopped = True
     simulation.run_dir.close()
+    assert 4 in seen["frozen steps"], f"the frozen heating's step 4 was not reached: {seen}"
+    assert seen["handler"] == simulation._stop._request, f"not the run's handler: {seen}"
+    assert seen["requested"] and stopped, f"the signal did not reach the run: {seen}"
     assert simulation.where[1:] == ("heating (frozen)", 4)
     assert_consistent(path, simulation.scene.step)
     resumed = Simulation.resume(path)

@@ -16,7 +16,11 @@ The run takes a signal over only from the handler a plain process has
 and puts that one back at the end. A signal someone else handles (a Dask worker, a
 debugger) is left to them, and an ignored one (``SIG_IGN``: a process started in the
 background of a non-interactive shell, under ``nohup`` or by some CI runners, inherits
-SIGINT ignored) stays ignored: the run says so in its log (:attr:`StopRequest.left`).
+SIGINT ignored) stays ignored: the run says so in its log (:attr:`StopRequest.left`). So
+does a signal *blocked* in the process's signal mask, which a process inherits from the
+thread that started it as it inherits an ignored one: its handler is installed, but the
+signal waits, undelivered, until the mask lets it through (a test raising SIGINT then sees
+no stop, "DID NOT RAISE").
 """
 
 from __future__ import annotations
@@ -55,7 +59,8 @@ class StopRequest:
     requested : a signal arrived since :meth:`install`
     signal : the first signal that arrived, or None
     left : the signals :meth:`install` left alone, with what handles them ("ignored", or
-        the handler's name), for the run's log
+        the handler's name), and those it handles but the mask blocks ("blocked"), for the
+        run's log
     """
 
     def __init__(self) -> None:
@@ -81,6 +86,8 @@ class StopRequest:
                 continue
             self._previous[number] = current
             signal.signal(number, self._request)
+            if number in _blocked():
+                self.left[number] = "blocked"
 
     def uninstall(self) -> None:
         """Put back the handlers :meth:`install` replaced."""
@@ -95,6 +102,13 @@ class StopRequest:
         signal.signal(number, _at_once)  # a second one: at once
         name = signal.Signals(number).name
         sys.stderr.write(_MESSAGE.replace("interrupt:", f"interrupt ({name}):"))
+
+
+def _blocked() -> set[int]:
+    """The signals the calling thread's mask blocks (none where there is no mask)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return set()
+    return set(signal.pthread_sigmask(signal.SIG_BLOCK, []))
 
 
 def _at_once(number: int, frame) -> None:
