@@ -458,7 +458,17 @@ def test_a_state_file_the_disk_has_no_room_for_is_refused(monkeypatch, tmp_path)
 
 
 # ---------------------------------------------------------------- finding 11: signals
-def test_sigterm_stops_the_run_like_ctrl_c_and_it_resumes(tmp_path):
+@pytest.fixture
+def sigterm_unblocked():
+    # A process inherits its signal mask: SIGTERM blocked by whatever started the suite
+    # would leave the raised signal pending (tests/test_interrupt.py's fixture, for SIGINT).
+    blocked = signal.SIGTERM in signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGTERM])
+    yield
+    if blocked:
+        signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGTERM])
+
+
+def test_sigterm_stops_the_run_like_ctrl_c_and_it_resumes(tmp_path, sigterm_unblocked):
     path = tmp_path / "run"
     simulation = start_run(small_case(), path)
     sent = []
