@@ -1,0 +1,58 @@
+"""benchmarks/bench_scale.py: the widened deposition keeps the bed's depth, and its
+summary's per contact-sweep cost is the plain ratio of the recorded series."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+
+def test_the_widened_box_keeps_the_particles_per_floor_area():
+    import bench_scale
+
+    for count in (1000, 10_000):
+        case = bench_scale.scale_case("widened", count)
+        width, depth, height = case.box.size
+        # Same count per floor area as punch_3d (2000 in 0.05 × 0.05 m), same height, so
+        # the settled bed is as deep at every N. Tolerance: the size is written with 5
+        # decimals (m), 0.5e-5 of a 0.035 m width is 1.4e-4 an axis, 2.9e-4 on the area.
+        assert count / (width * depth) == pytest.approx(2000 / 0.05**2, rel=5e-4)
+        assert height == 0.12 and case.particles.count == count
+
+
+def test_summary_against_a_hand_count():
+    import bench_scale
+
+    series = {
+        "wall": [0.1, 0.3], "cpu": [0.2, 0.4], "sweeps": [10, 6000], "solved": [100, 50],
+        "candidates": [150, 80], "sweep_wall": [1e-4, 6e-3], "sweep_cpu": [2e-4, 9e-3],
+        "converged": [True, False],
+    }  # fmt: skip
+    summary = bench_scale.summarise(series, cap=6000)
+    work = 10 * 100 + 6000 * 50  # contact-sweeps, counted by hand
+    assert summary["sweep kernel wall [ns/contact-sweep]"] == pytest.approx(6.1e-3 / work * 1e9)
+    assert summary["sweep kernel CPU [ns/contact-sweep]"] == pytest.approx(9.2e-3 / work * 1e9)
+    assert summary["at cap"] == 1 and summary["unconverged"] == 1
+    assert summary["sweeps/step mean"] == 3005.0
+
+
+def test_a_small_deposition_records_its_steps(tmp_path):
+    import bench_scale
+
+    # 400 spheres: the smallest widened box (0.022 m) that still holds punch_3d's 0.016 m
+    # punch, which the case validates even though the deposition does not use it.
+    record = bench_scale.run_one("widened", 400, 15, math.inf, tmp_path)
+    saved = json.loads((tmp_path / "scale_widened_400.json").read_text("utf-8"))
+    assert saved["steps"] == record["steps"] == 15
+    sweeps = np.asarray(saved["series"]["sweeps"])
+    assert saved["sweeps/step mean"] == pytest.approx(sweeps.mean())
+    # The kernel's time is part of each step's, so its share is within [0, 1].
+    assert 0.0 <= saved["sweep kernel share of step CPU"] <= 1.0 + 1e-9
+    assert saved["peak RSS [MB]"] > saved["rss after import [MB]"] * 0.5
