@@ -6,6 +6,7 @@ import io
 import logging
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -219,9 +220,11 @@ def test_a_recorded_run_in_a_real_terminal_keeps_every_log_line_whole(tmp_path):
     # its bar), the recording is replayed through screen(), and every line of run.log is
     # a whole line of the screen, in order; every other line is a bar's last state.
     out, record = tmp_path / "run", tmp_path / "typescript"
+    # A log line at nearly every one of the 240 heat steps, whatever the machine's speed
+    # (the lines come from run.progress_interval only), while the bar is shown.
     command = (
-        f"{sys.executable} -m coupling.cli run chain --out {out} "
-        "--set run.progress_interval=0.02 --set heat.duration=12000"  # many log lines while the bar is shown
+        f"{shlex.quote(sys.executable)} -m coupling.cli run chain --out {shlex.quote(str(out))} "
+        "--set run.progress_interval=0.001 --set heat.duration=12000"
     )
     environment = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "120", "LINES": "40"}
     environment.pop("CI", None)
