@@ -281,8 +281,9 @@ def test_the_bar_is_shown_before_the_first_step_ends(monkeypatch):
     # when the loop starts, at 0 % with no estimate, its elapsed time ticking.
     stream = Terminal()
     bar = Progress("punching", 2.0, "s", may_stop_early=True, stream=stream)
-    time.sleep(1.2)  # the live line redraws itself twice a second: elapsed 1 s
+    time.sleep(1.2)  # the live line redraws itself twice a second
     shown = screen(stream.getvalue())
     bar.close()
     assert len(shown) == 1
-    assert re.match(r"punching  \[\.{12}\]   0%  0/2 s  elapsed 1 s  ETA --$", shown[0])
+    # elapsed 0 or 1 s: which redraw came last depends on the machine's load.
+    assert re.match(r"punching  \[\.{12}\]   0%  0/2 s  elapsed [01] s  ETA --$", shown[0])
