@@ -534,13 +534,9 @@ def summary_table(metrics: dict, baseline=None, strict: bool = False) -> str:
         )
     if verdict:
         lines += ["", f"verdict: {verdict['summary']}"]
-        meaning = {
-            "pass": "",
-            "fail": "the continuum does not match the DEM within the case's tolerances "
-            "(docs/validation.md discusses where a continuum cannot follow the DEM)",
-            "outside": "the heated zone is too thin for any continuum to follow the DEM; the "
-            "outcome says nothing about the DEM (docs/validation.md)",
-        }[verdict["outcome"]]
+        from coupling.verdict import outcome_meaning
+
+        meaning = outcome_meaning(verdict)  # one wording, the report's too
         if baseline is not None:
             meaning = (meaning + "; " if meaning else "") + (
                 "the regression check below decides the exit code"

@@ -88,10 +88,14 @@ class _Html(str):
     """Markup that :func:`_table` inserts as is."""
 
 
-def _badge(outcome: str | None, muted: bool = False) -> _Html:
-    """The outcome as a coloured badge; ``muted`` for a check that decides nothing."""
+def _badge(outcome: str | None, muted: bool = False, comparable: bool = True) -> _Html:
+    """The outcome as a coloured badge; ``muted`` for a check that decides nothing;
+    ``comparable`` False for a scene with nothing to compare (held particles, no heat
+    beyond the punch's grains): "not compared", not "outside the continuum's range"."""
     kind = outcome if outcome in _OUTCOMES else "none"
     label = _OUTCOMES.get(outcome, "no verdict")
+    if not comparable and outcome == "outside":
+        label = "not compared"
     if muted:
         return _Html(f'<span class="badge muted">({_e(label)})</span>')
     return _Html(f'<span class="badge {kind}">{_e(label)}</span>')
@@ -127,7 +131,8 @@ def _summary(run: RunData, result: dict) -> str:
     head, dash, rest = summary.partition(" — ")
     if dash and head.split()[0].lower() == str(outcome):  # the badge says it already
         summary = rest
-    text = [f"<b>Verdict: {_badge(outcome)}</b> — {_e(summary.rstrip('.'))}."]
+    badge = _badge(outcome, comparable=result.get("comparable") is not False)
+    text = [f"<b>Verdict: {badge}</b> — {_e(summary.rstrip('.'))}."]
     regime = _regime_text(result.get("regime"), run, summary)
     if regime:
         text.append(regime)

@@ -131,6 +131,15 @@ def test_held_particles_are_not_compared_even_when_every_check_passes(tmp_path, 
     assert verdict["outcome"] == "outside" and verdict["comparable"] is False
     assert verdict["not_compared"].startswith("not compared: held particles")
     assert all(check["passed"] for check in verdict["checks"])  # it would have passed
+    # The line under the verdict says why nothing is decided, not "the heated zone is too
+    # thin" (the outside verdict's wording, wrong for held particles).
+    assert "(the continuum has nothing to be compared with here" in printed
+    assert "heated zone is too thin" not in printed
+    # The report's badge says "not compared", not "outside the continuum's range".
+    assert main(["report", str(out)]) == 0
+    page = (out / "report" / "index.html").read_text()
+    summary = page[page.index("<b>Verdict:") :][:300]
+    assert "not compared</span>" in summary and "outside the continuum" not in summary
 
 
 @pytest.mark.parametrize(
