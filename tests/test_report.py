@@ -120,7 +120,10 @@ def test_one_verdict_whatever_the_report_would_have_said(run, monkeypatch):
 @pytest.mark.parametrize("outcome", ["pass", "fail", "outside"])
 def test_the_three_outcomes_read_differently(run, outcome):
     data = load_run(run)
-    result = {**run_verdict(data), "outcome": outcome, "summary": f"{outcome.upper()} — why"}
+    # A comparable scene (the smoke's own verdict is "nothing could be compared": its
+    # heat stays in the punch's grains, and the badge then reads "not compared").
+    result = {**run_verdict(data), "outcome": outcome, "summary": f"{outcome.upper()} — why",
+              "comparable": True}  # fmt: skip
     if outcome == "outside":
         regime = result.get("regime") or {}
         result["regime"] = {**regime, "inside": False,
