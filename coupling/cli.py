@@ -268,6 +268,17 @@ def _load(args: argparse.Namespace):
     return load_case(path, overrides)
 
 
+def _echo(text: str) -> None:
+    """print() that cannot fail on what the console cannot encode (a ``--out`` byte that
+    is not UTF-8, on a strict stdout): those characters are backslash-escaped, as in the
+    run's log."""
+    try:
+        print(text)
+    except UnicodeEncodeError:
+        encoding = getattr(sys.stdout, "encoding", None) or "utf-8"
+        print(text.encode(encoding, "backslashreplace").decode(encoding))
+
+
 def _list(args: argparse.Namespace) -> int:
     from cases import list_cases, load_case
 
@@ -356,7 +367,7 @@ def _run(args: argparse.Namespace) -> int:
         return EXIT_CODES.get(simulation.stopped_by, EXIT_INTERRUPTED)
     finally:
         run_dir.close()
-    print(phase_table(phases, simulation))
+    _echo(phase_table(phases, simulation))
     return 0
 
 
@@ -434,11 +445,11 @@ def _compare(args: argparse.Namespace) -> int:
         checks = check_baseline(
             result.metrics, args.baseline, case.case.name, args.smoke, args.overrides
         )
-    print(summary_table(result.metrics, baseline=checks, strict=args.strict))
+    _echo(summary_table(result.metrics, baseline=checks, strict=args.strict))
     if report is not None:
-        print(f"report: {report}")
+        _echo(f"report: {report}")
     if checks is not None:
-        print(baseline_lines(checks, args.baseline))
+        _echo(baseline_lines(checks, args.baseline))
     code = exit_code(result.metrics["verdict"]["outcome"], args.strict, checks)
     if checks is not None and code == EXIT_REGRESSION and not all(c.passed for c in checks):
         print(
@@ -573,7 +584,7 @@ def _baseline(args: argparse.Namespace) -> int:
     numba.set_num_threads(threads)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(baseline, indent=2) + "\n")
-    print(f"baseline written to {args.out}")
+    _echo(f"baseline written to {args.out}")
     return 0
 
 

@@ -523,7 +523,11 @@ def write_report(run_dir: str | Path) -> Path:
         timings["total before writing the page"] = time.perf_counter() - started
         index = out / "index.html"
         partial = out / "index.html.part"
-        partial.write_text(document(run, result, figs, timings), encoding="utf-8")
+        # backslashreplace: a run directory's path with a byte that is not UTF-8 (shown
+        # in the page) is escaped, not a UnicodeEncodeError after the figures are made.
+        partial.write_text(
+            document(run, result, figs, timings), encoding="utf-8", errors="backslashreplace"
+        )
         partial.replace(index)
         record_files(run.path, [index, *(f.path for f in figs if f.path is not None)],
                      by="report")  # fmt: skip

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -150,6 +151,14 @@ def test_installed_script_reports_bad_input_without_traceback(tmp_path):
     assert "Traceback" not in done.stderr and "mechanics.dt = -1" in done.stderr
 
 
+def _foreground_sigint() -> None:
+    """SIGINT as a terminal's foreground job has it, in the child (preexec_fn): a shell's
+    background job (and nohup, some CI runners) starts with SIGINT ignored, and a parent
+    may have it blocked; a child inherits both (docs/stress.md, the flaky Ctrl-C tests)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+
+
 def test_fclib_command_prints_one_row_per_file(capsys):
     data = Path(__file__).parent / "data" / "fclib"
     files = [data / "fc2d_FrictionContactProblem00071.hdf5", data / "Capsules-i100-889.hdf5"]
@@ -165,18 +174,14 @@ def test_ctrl_c_exits_130_with_a_consistent_directory_and_the_run_resumes(tmp_pa
     # A real SIGINT to a `demfem run` child: it stops at the next clean point with exit code
     # 130, says so in its log, and `--resume` finishes the run (dem/simulation.py; the
     # bitwise equality with a straight run is tests/test_checkpoint.py's).
-    import signal
     import time
 
     out = tmp_path / "run"
     command = [demfem_script(), "run", FLAGSHIP, "--smoke", "--out", str(out),
                "--set", "output.vtu=false", "--set", "run.progress_interval=0.5"]  # fmt: skip
-    # A shell's background job (and nohup, and some CI runners) starts with SIGINT ignored,
-    # which a child inherits and Python then leaves ignored: give the child the default, as
-    # a terminal's foreground job has it.
     child = subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=_foreground_sigint,
     )  # fmt: skip
     log = out / "run.log"
     deadline = time.monotonic() + 300

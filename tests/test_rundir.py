@@ -214,15 +214,23 @@ def test_an_out_path_with_a_byte_that_is_not_utf8_logs_every_line(tmp_path, monk
     assert "run directory" in last and "run_\\udcff" in last  # the byte as its escape
 
 
-@pytest.mark.xfail(
-    strict=True, raises=UnicodeEncodeError,
-    reason="coupling/cli.py prints the run directory's path to a strict stdout (its owner's change)",
-)  # fmt: skip
 def test_an_out_path_that_is_not_utf8_on_a_strict_console(tmp_path, monkeypatch, capfd):
     # The same run with a strict stdout: it ran to its end, then the summary's print of the
     # path raised UnicodeEncodeError (exit 1, a traceback) after the whole run.
     code, _ = _non_utf8_run(tmp_path, monkeypatch, "strict")
     assert code == 0 and "Traceback" not in capfd.readouterr().err
+
+
+def test_a_compare_report_under_an_out_path_that_is_not_utf8(tmp_path, monkeypatch, capfd):
+    # The report shows its run directory's path: written strict, the page raised
+    # UnicodeEncodeError (exit 1) after the figures were made; the summary's print too.
+    monkeypatch.setattr(
+        sys, "stdout", io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="strict")
+    )
+    out = tmp_path / os.fsdecode(b"cmp_\xff")
+    code = cli.main(["compare", "lattice_2d", "--smoke", "--report", "--out", str(out)])
+    assert code == 0 and "Traceback" not in capfd.readouterr().err
+    assert "cmp_\\udcff" in (out / "report" / "index.html").read_text(encoding="utf-8")
 
 
 def test_force_onto_a_read_only_directory_is_one_line(tmp_path, case, monkeypatch, capsys):
