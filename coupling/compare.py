@@ -337,6 +337,12 @@ def _continuum_model(case, simulation, frozen, mesh_size, width, order) -> dict:
     except InputError as error:
         if error.field != "punch":
             raise
+        idle = list(getattr(simulation, "idle", []))
+        if idle:  # the run said why already: a punch that never touched, no heat in
+            raise RunError(
+                "nothing could be compared: the DEM state at the freeze has no continuum "
+                f"geometry ({error.reason}), and the run says why: " + "; ".join(idle)
+            ) from None
         raise RunError(
             f"the DEM state at the freeze has no continuum geometry: {error}. The punch went "
             "down as driven but the bed gave way under its face (it rests on grains beside "

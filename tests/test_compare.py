@@ -280,3 +280,20 @@ def test_the_fem_time_series_is_on_the_particles_clock(tmp_path):
         assert np.allclose(grid.point_data["theta"], theta, atol=1e-12)
         t0, hot = case.particles.temperature, case.punch.temperature
         assert np.allclose(grid.point_data["temperature"], t0 + theta * (hot - t0), atol=1e-9)
+
+
+def test_a_frictionless_bed_that_slumps_from_the_punch_says_nothing_could_be_compared(
+    tmp_path, capsys
+):
+    # Issue 14 finding 3: the frictionless bed slumps away and the punch never touches it.
+    # The continuum has no geometry (the punch is not pressed in); the comparison says that
+    # nothing could be compared and gives the run's own reason, not "the bed gave way".
+    from coupling.cli import main
+
+    args = ["compare", "punch_2d", "--smoke", "--set", "contact_laws.friction=0"]
+    assert main([*args, "--out", str(tmp_path / "cmp")]) == 4
+    # stderr holds the run's log lines too (the command's console handler); the error is
+    # its last line, one line.
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert last.startswith("demfem: run failed: nothing could be compared")
+    assert "never touched the bed" in last and "gave way" not in last
