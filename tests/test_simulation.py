@@ -284,3 +284,22 @@ def test_the_sweep_options_of_the_case_reach_the_solver(monkeypatch):
         assert len(seen) == 2
         for parameters in seen:
             assert {name: getattr(parameters, name) for name in expected} == expected
+
+
+def test_the_punching_bar_expects_the_drive_and_the_rest_test_not_the_phase_limit():
+    # The flagship's punching stops at rest at about 0.335 s of its 2 s limit: a bar that
+    # counts to the limit ended at 17 % with an ETA 2.5-3.9 times too long (verify17). Its
+    # expected end is the drive's travel, clearance + indentation at punch.speed, then the
+    # rest test's steps — from the case's own numbers here.
+    from dem.run import guards
+
+    case = load_case(FLAGSHIP)
+    scene = build_scene(case)
+    punch = case.punch
+    travel = (punch.clearance + punch.indentation) / punch.speed  # 3 mm at 10 mm/s: 0.3 s
+    rest = case.run.rest_steps * case.mechanics.dt
+    assert guards.drive_end(scene, rest) == pytest.approx(travel + rest, rel=1e-9)
+    scene.punch.centre[-1] -= punch.clearance + punch.indentation  # at the target depth
+    assert guards.drive_end(scene, rest) == pytest.approx(rest, abs=1e-12)
+    forced = build_scene(load_case(FLAGSHIP, ["punch.drive=force", "punch.force=1.0"]))
+    assert guards.drive_end(forced, rest) is None  # a force drive: nothing to foresee

@@ -50,6 +50,7 @@ __all__ = [
     "WriteError",
     "blow_up",
     "changed_fraction",
+    "drive_end",
     "idle_heating",
     "idle_punch",
     "is_calm",
@@ -433,6 +434,18 @@ def punch_arrived(scene: Scene) -> bool:
     if punch is None or punch.drive.mode != DRIVE_VELOCITY:
         return True
     return punch.face_height <= punch.surface_reference - punch.drive.depth + 1e-12
+
+
+def drive_end(scene: Scene, rest: float) -> float | None:
+    """The time left until a velocity-driven punch reaches its target depth and the bed
+    has been calm for ``rest`` [s] after it: where a punching loop that stops at rest is
+    expected to end (its bar runs to it, dem.progress ``expected``, not to the phase's
+    limit). None for a force drive or no punch: nothing to foresee."""
+    punch = scene.punch
+    if punch is None or punch.drive.mode != DRIVE_VELOCITY or not punch.drive.speed > 0:
+        return None
+    target = punch.surface_reference - punch.drive.depth
+    return max(punch.face_height - target, 0.0) / punch.drive.speed + rest
 
 
 def is_calm(

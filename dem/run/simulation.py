@@ -393,9 +393,10 @@ class Simulation:
         started = time.perf_counter()
         next_progress = started + run.progress_interval
         max_steps = math.ceil(limit / parameters.dt - 1e-9)
-        bar = self._bars.open(
-            name, limit, "s", may_stop_early=until_rest, start=self.scene.time - loop.start_time
-        )
+        elapsed, rest = self.scene.time - loop.start_time, run.rest_steps * parameters.dt
+        end = guards.drive_end(self.scene, rest) if drive_punch and until_rest else None
+        bar = self._bars.open(name, limit, "s", may_stop_early=until_rest, start=elapsed,
+                              expected=None if end is None else elapsed + end)  # fmt: skip
         for k in range(loop.done, max_steps):
             self._clean_point()
             snapshot = self.scene.copy()
