@@ -23,7 +23,7 @@ def list_cases() -> list[Path]:
 def case_path(name_or_path: str | Path) -> Path:
     """A case file given as a path, or by the name of a bundled case (``punch_2d``)."""
     path = Path(name_or_path)
-    if path.exists():
+    if path.is_file():  # a directory named like a bundled case (an --out) is not a case
         return path
     bundled = CASES_DIR / f"{path.stem}.toml"
     if path.suffix in ("", ".toml") and len(path.parts) <= 2 and bundled.exists():

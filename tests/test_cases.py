@@ -108,6 +108,11 @@ def test_case_path_finds_bundled_cases_by_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert case_path("punch_2d") == FLAGSHIP
     assert case_path("cases/punch_2d.toml") == FLAGSHIP
+    # A directory named like a bundled case (`--out chain` made one) is not the case: it
+    # was, and `demfem run chain` then failed with IsADirectoryError.
+    (tmp_path / "chain").mkdir()
+    assert case_path("chain") == CASES_DIR / "chain.toml"
+    assert load_case(case_path("chain")).case.name == "chain"
 
 
 def test_docs_cases_md_is_the_generated_reference():

@@ -133,13 +133,13 @@ class RunMessages:
         """The periodic line of the frozen heating (``time``: the run's [s]; ``bar``: its
         progress bar, for the estimated time to go)."""
         self.info(
-            "heating (frozen): t = %.6g s, %.4g s of %.4g s, step %d of %d; %s",
+            "heating (frozen): t = %.6g s, %.6g s of %.6g s, step %d of %d; %s",
             time, summary.simulated_time, duration, summary.steps, steps, bar.eta_text(),
         )  # fmt: skip
 
     def frozen_done(self, summary: PhaseSummary, dt: float) -> None:
         self.info(
-            "heating (frozen): %d steps of %.3g s (%.4g s) in %.2f s",
+            "heating (frozen): %d steps of %.3g s (%.6g s) in %.2f s",
             summary.steps, dt, summary.simulated_time, summary.wall_time,
         )  # fmt: skip
 
@@ -157,7 +157,8 @@ class RunMessages:
         """The energy ledger at the end of the heating (``heat``: the heat model)."""
         ledger = heat.stepper.ledger
         self.info(
-            "heat: ledger after %.4g s: stored %.4g J, punch %.4g J, air %.4g J, residual %.3g J",
+            "heat: ledger over %.6g s of heat transfer: stored %.4g J, punch %.4g J, air %.4g J, "
+            "residual %.3g J",
             heat.stepper.time, ledger.stored, ledger.reservoirs.get("punch", 0.0),
             ledger.air, ledger.residual,
         )  # fmt: skip
