@@ -81,3 +81,17 @@ def test_the_fem_series_times_are_the_particles_frames_exactly(run):
     fem = _pvd_times(run / "fem" / "fem.pvd")
     assert len(fem) == 5  # 0, 5, …, 20 s of heating
     assert [t for t in fem if t not in frames] == []
+
+
+def test_every_heat_column_has_its_unit_documented(run):
+    # heat.csv's units are docs/state-format.md's table too: each column the run wrote is
+    # a row of it, literally or as one of its patterns (reservoir_<wall>, T_<probe>).
+    with open(run / "heat.csv", newline="", encoding="utf-8") as handle:
+        header = next(csv.reader(handle))
+    text = (ROOT / "docs" / "state-format.md").read_text(encoding="utf-8")
+    section = text.split("## `heat.csv`", 1)[1].split("\n## ", 1)[0]
+    rows = [line.split(" | ")[0] for line in section.splitlines() if line.startswith("| `")]
+    names = {name for row in rows for name in re.findall(r"`([\w<>]+)`", row)}
+    patterns = [re.escape(n).replace("<wall>", r"\w+").replace("<probe>", r"\w+") for n in names]
+    undocumented = [c for c in header if not any(re.fullmatch(p, c) for p in patterns)]
+    assert not undocumented, undocumented
