@@ -397,6 +397,12 @@ def phase_table(phases, simulation) -> str:
     check = analytic_check(simulation.case, simulation)  # a verification case's law
     if check is not None:
         lines.append(f"\n  {check}")
+    if simulation.run_dir is not None:  # a packed bed under a lid: its fitted conductivity
+        from coupling.packed_bed import summary_line  # noqa: PLC0415
+
+        bed = summary_line(simulation.run_dir.path)
+        if bed is not None:
+            lines.append(f"\n  {bed}")
     lines.append(f"\n  run directory: {simulation.run_dir.path if simulation.run_dir else '-'}")
     return "\n".join(lines)
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from dem.errors import InputError
 
-__all__ = ["bed_conductivity", "probe_figure", "probe_histories"]
+__all__ = ["bed_conductivity", "probe_figure", "probe_histories", "summary_line"]
 
 
 def probe_histories(run_dir: str | Path, names: Sequence[str] | None = None) -> dict:
@@ -154,6 +154,52 @@ def bed_conductivity(run_dir: str | Path, names: Sequence[str] | None = None) ->
     }
     return {**result, "fits": fits, "capacity": capacity, "gas": gas, "lid": lid,
             "zbs": zbs["core"], "zbs_region": zbs["region"]}  # fmt: skip
+
+
+def summary_line(run_dir: str | Path) -> str | None:
+    """The bed's fitted conductivity beside ZBS, one line for the end of ``demfem run``:
+    for a heated run with a force-driven punch (a lid) and region probes at two depths or
+    more; None for any other run. At each depth the probe holding the most particles is
+    used (a section slab rather than a thermocouple beside it: the fit needs one history a
+    depth). A fit that cannot be made says why."""
+    from cases import load_case
+
+    run_dir = Path(run_dir)
+    case = load_case(run_dir / "case.toml")
+    regions = [probe for probe in case.heat.probes if "low" in probe]
+    if not (case.heat.enabled and case.punch.enabled and case.punch.drive == "force"):
+        return None
+    if len(regions) < 2:
+        return None
+    try:
+        seen = probe_histories(run_dir)
+        chosen: dict[float, tuple[int, str]] = {}
+        radius = float(seen["state"].bodies.radius.mean())
+        for name, depth, count in zip(seen["names"], seen["depth"], seen["particles"], strict=True):
+            key = round(float(depth) / radius)  # one depth: within a particle radius
+            if count > chosen.get(key, (-1, ""))[0]:
+                chosen[key] = (count, name)
+        if len(chosen) < 2:
+            return None
+        names = [chosen[key][1] for key in sorted(chosen)]
+        result = bed_conductivity(run_dir, names)
+    except (ValueError, InputError, OSError, IndexError) as error:
+        return f"packed bed: no conductivity fitted ({error})"
+    fits = result["fits"]
+    below = fits["below_probe"]
+    main = (
+        f"k = {below['conductivity']:.3g} W/(m·K) below the probe {names[0]} (its history "
+        "as the surface)"
+        if below is not None
+        else "k below the shallowest probe: none (the deeper probes saw no heat)"
+    )
+    return (
+        f"packed bed: {main}; erfc fit {fits['erfc_offset']['conductivity']:.3g} with a "
+        f"surface offset, {fits['erfc']['conductivity']:.3g} without; Zehner–Bauer–Schlünder "
+        f"{result['zbs']:.3g} at the core porosity {result['porosity']:.3f}, "
+        f"{result['zbs_region']:.3g} at the probes' {result['region_porosity']:.3f} "
+        f"(probes {', '.join(names)})"
+    )
 
 
 def probe_figure(runs: dict[str, dict], path: str | Path) -> Path:

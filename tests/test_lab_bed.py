@@ -106,6 +106,16 @@ def test_the_packed_bed_smoke_heats_from_its_lid_and_fits_a_conductivity(tmp_pat
     assert files["zbs"] == pytest.approx(result["zbs"], rel=1e-12)
     assert files["lid"][0] == count and files["lid"][1] == pytest.approx(conductance, rel=1e-3)
 
+    # The end-of-run summary of `demfem run` gives the fit beside ZBS (issue 15): the same
+    # numbers as the files', printed as they are formatted there.
+    from coupling.cli import phase_table
+
+    printed = phase_table([], simulation)
+    line = next(line for line in printed.splitlines() if "packed bed:" in line)
+    assert f"erfc fit {files['fits']['erfc_offset']['conductivity']:.3g} with" in line
+    assert f"Zehner–Bauer–Schlünder {files['zbs']:.3g} at the core porosity" in line
+    assert "(probes upper, lower)" in line
+
 
 def test_the_fit_below_a_probe_recovers_the_diffusivity_whatever_the_lid_resistance():
     # Three probes of a semi-infinite solid stepped through a surface resistance (the
