@@ -167,8 +167,8 @@ def summary_line(run_dir: str | Path) -> str | None:
     run_dir = Path(run_dir)
     case = load_case(run_dir / "case.toml")
     regions = [probe for probe in case.heat.probes if "low" in probe]
-    if not (case.heat.enabled and case.punch.enabled and case.punch.drive == "force"):
-        return None
+    if not (case.heat.enabled and case.punch is not None and case.punch.drive == "force"):
+        return None  # no lid (a case without a punch has case.punch None)
     if len(regions) < 2:
         return None
     try:
