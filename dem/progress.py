@@ -241,6 +241,14 @@ class Progress:
             return f"ETA {format_seconds(eta)} (≤{format_seconds(self._eta_to(self.total))})"
         return f"ETA {'≤' if self.may_stop_early else ''}{format_seconds(eta)}"
 
+    def remeasure(self) -> None:
+        """Forget the stepping rate measured so far: the steps from here on cost otherwise
+        (a punch that starts bearing on the bed: its approach took a few sweeps a step, the
+        indentation a hundred times more). Until the new rate is measured the ETA is
+        ``--``, not an estimate from the cheap steps (a fifth of the actual time)."""
+        self._samples.clear()
+        self._updates = 1  # the next update takes the first sample of the new rate
+
     def update(self, done: float) -> None:
         """Record progress (``done`` in ``unit``) and redraw at most every 0.2 s."""
         self.done = float(done)

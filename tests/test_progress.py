@@ -287,3 +287,22 @@ def test_the_bar_is_shown_before_the_first_step_ends(monkeypatch):
     assert len(shown) == 1
     # elapsed 0 or 1 s: which redraw came last depends on the machine's load.
     assert re.match(r"punching  \[\.{12}\]   0%  0/2 s  elapsed [01] s  ETA --$", shown[0])
+
+
+def test_remeasure_forgets_the_cheap_steps_rate(monkeypatch):
+    # The punch's approach: cheap steps; then it bears on the bed and each step costs
+    # more. After remeasure() the ETA is '--' until the new rate is measured, then it is
+    # the new rate's, not a mix with the approach's (which read a fifth of the actual time).
+    monkeypatch.setattr(dem.progress, "_SAMPLE", 0.05)
+    progress = Progress("punching", 100, "steps", stream=io.StringIO())
+    for k in range(1, 41):  # 40 steps of 2 ms
+        time.sleep(0.002)
+        progress.update(k)
+    progress.remeasure()
+    assert progress.eta_text() == "ETA --"
+    for k in range(41, 61):  # 20 steps of 10 ms
+        time.sleep(0.01)
+        progress.update(k)
+    # 40 steps left at ≥ 10 ms each: at least 0.4 s (sleep waits at least its time), from
+    # the 10 ms steps alone (the 2 ms steps' rate would say about 0.08 s).
+    assert progress.eta() >= 0.4

@@ -148,9 +148,12 @@ class RunProgress:
         self.loop.resumed_at = time.perf_counter()
         return self.phases[-1], self.loop, fresh
 
-    def bore(self, force: float) -> None:
-        """Keep the largest force [N] the driven punch carried (:attr:`punch_peak_force`)."""
+    def bore(self, force: float) -> bool:
+        """Keep the largest force [N] the driven punch carried (:attr:`punch_peak_force`);
+        True at the step it first bears on the bed."""
+        first = self.punch_peak_force <= 0.0 < force
         self.punch_peak_force = max(self.punch_peak_force, force)
+        return first
 
     @property
     def where(self) -> tuple[str, str | None, int]:

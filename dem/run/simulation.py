@@ -403,8 +403,8 @@ class Simulation:
             report = nscd_step(self.scene, self.detector, parameters)
             self.progress.last_report = report
             self._check_blow_up(report, snapshot, name)
-            if drive_punch:  # did it ever bear on the bed (guards.idle_punch)
-                self.progress.bore(report.punch_force)
+            if drive_punch and self.progress.bore(report.punch_force):  # its first bearing:
+                bar.remeasure()  # the steps cost more from here (and guards.idle_punch's peak)
             summary.steps += 1
             summary.sweeps += report.iterations
             if not report.converged:
