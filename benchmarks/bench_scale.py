@@ -98,7 +98,7 @@ def run_one(scene_name: str, count: int, steps: int, wall_limit: float, out: Pat
     record["cap"] = params.max_iterations
     record["box [m]"] = [float(x) for x in scene.box]
     series = {name: [] for name in ("wall", "cpu", "sweeps", "solved", "candidates",
-                                    "sweep_wall", "sweep_cpu", "converged")}  # fmt: skip
+                                    "sweep_wall", "sweep_cpu", "converged", "violation")}  # fmt: skip
     started = time.perf_counter()
     for k in range(steps):
         wall, cpu = time.perf_counter(), time.process_time()
@@ -111,6 +111,7 @@ def run_one(scene_name: str, count: int, steps: int, wall_limit: float, out: Pat
         series["sweep_wall"].append(float(report.sweep_time))
         series["sweep_cpu"].append(float(report.sweep_cpu_time))
         series["converged"].append(bool(report.converged))
+        series["violation"].append(float(report.violation))
         last = k + 1 == steps or time.perf_counter() - started > wall_limit
         if (k + 1) % 10 == 0 or last:
             record.update(summarise(series, params.max_iterations))
@@ -144,6 +145,7 @@ def summarise(series: dict, cap: int) -> dict:
         "sweeps p95": float(np.percentile(sweeps, 95)),
         "at cap": int(np.count_nonzero(sweeps >= cap)),
         "unconverged": int(np.count_nonzero(~np.asarray(series["converged"]))),
+        "max violation [m/s]": float(np.max(series.get("violation", [math.nan]))),
         "solved/step mean": float(solved.mean()),
         "solved max": int(solved.max()),
         "sweep kernel wall [ns/contact-sweep]": float(np.sum(series["sweep_wall"])) / work * 1e9
@@ -156,7 +158,8 @@ def summarise(series: dict, cap: int) -> dict:
     }  # fmt: skip
 
 
-ROW_KEYS = ("N", "steps", "setup wall [s]", "wall/step median [s]", "CPU/step median [s]",
+ROW_KEYS = ("N", "steps", "setup wall [s]", "max violation [m/s]", "wall/step median [s]",
+            "CPU/step median [s]",
             "CPU/step mean [s]", "sweeps/step mean", "sweeps p95", "at cap", "unconverged",
             "solved/step mean", "solved max", "sweep kernel CPU [ns/contact-sweep]",
             "sweep kernel wall [ns/contact-sweep]", "step CPU [ns/contact-sweep]",

@@ -33,6 +33,7 @@ def test_summary_against_a_hand_count():
     series = {
         "wall": [0.1, 0.3], "cpu": [0.2, 0.4], "sweeps": [10, 6000], "solved": [100, 50],
         "candidates": [150, 80], "sweep_wall": [1e-4, 6e-3], "sweep_cpu": [2e-4, 9e-3],
+        "violation": [0.0, 0.02],
         "converged": [True, False],
     }  # fmt: skip
     summary = bench_scale.summarise(series, cap=6000)
@@ -41,6 +42,7 @@ def test_summary_against_a_hand_count():
     assert summary["sweep kernel CPU [ns/contact-sweep]"] == pytest.approx(9.2e-3 / work * 1e9)
     assert summary["at cap"] == 1 and summary["unconverged"] == 1
     assert summary["sweeps/step mean"] == 3005.0
+    assert summary["max violation [m/s]"] == 0.02
 
 
 def test_a_small_deposition_records_its_steps(tmp_path):
