@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     with open("/proc/loadavg") as file:
         load = " ".join(file.read().split()[:3])
     header = [
-        f"## Parallel sweep and detection, 1 and 2 threads (`benchmarks/bench_parallel.py`)",
+        "## Parallel sweep and detection, 1 and 2 threads (`benchmarks/bench_parallel.py`)",
         "",
         f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC; {machine()}; threading layer "
         f"{numba.threading_layer()}; load average {load} (shared machine); medians of "
