@@ -134,6 +134,10 @@ class Progress:
         test); the bar's fraction and the estimate run to it, ``total`` shown as the
         bound beside (``ETA 3 s (≤37 s)``); once ``done`` passes it, the estimate is to
         ``total``, an upper bound. None (or a value outside (start, total)): to ``total``
+    await_remeasure : the steps before :meth:`remeasure` do not foretell the rest (a
+        punch's approach: a few sweeps a step, against a hundred times more once it bears
+        on the bed, whose rate read a quarter of the time left): the ETA is ``--`` until
+        :meth:`remeasure` is called and the rate after it measured
 
     Use as a context manager (``with Progress("FEM", 120.0, "s") as bar: bar.update(t)``),
     or call :meth:`close` at the end.
@@ -149,6 +153,7 @@ class Progress:
         stream: TextIO | None = None,
         start: float = 0.0,
         expected: float | None = None,
+        await_remeasure: bool = False,
     ) -> None:
         self.label = label
         self.total = float(total)
@@ -167,6 +172,7 @@ class Progress:
         self.done = self.start
         inside = expected is not None and self.start < float(expected) < self.total
         self.expected = float(expected) if inside else None
+        self._awaiting = await_remeasure
         self._updates = 0
         self._samples: deque[tuple[float, float]] = deque()  # (wall time, done)
         self._first_sample = 0.0
@@ -209,6 +215,8 @@ class Progress:
     def _measured(self, now: float) -> bool:
         """Whether the stepping rate after the first update is measured (samples over at
         least _SAMPLE s of wall time)."""
+        if self._awaiting:
+            return False
         return bool(self._samples) and now - self._first_sample >= _SAMPLE
 
     def _before_expected(self) -> bool:
@@ -248,6 +256,7 @@ class Progress:
         ``--``, not an estimate from the cheap steps (a fifth of the actual time)."""
         self._samples.clear()
         self._updates = 1  # the next update takes the first sample of the new rate
+        self._awaiting = False
 
     def update(self, done: float) -> None:
         """Record progress (``done`` in ``unit``) and redraw at most every 0.2 s."""
@@ -336,11 +345,18 @@ class BarSlot:
         may_stop_early: bool = False,
         start: float = 0.0,
         expected: float | None = None,
+        await_remeasure: bool = False,
     ) -> Progress:
         """Close the bar shown, if any, and show a new :class:`Progress` (same arguments)."""
         self.close()
         self.bar = Progress(
-            label, total, unit, may_stop_early=may_stop_early, start=start, expected=expected
+            label,
+            total,
+            unit,
+            may_stop_early=may_stop_early,
+            start=start,
+            expected=expected,
+            await_remeasure=await_remeasure,
         )
         return self.bar
 

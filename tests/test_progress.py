@@ -294,10 +294,11 @@ def test_remeasure_forgets_the_cheap_steps_rate(monkeypatch):
     # more. After remeasure() the ETA is '--' until the new rate is measured, then it is
     # the new rate's, not a mix with the approach's (which read a fifth of the actual time).
     monkeypatch.setattr(dem.progress, "_SAMPLE", 0.05)
-    progress = Progress("punching", 100, "steps", stream=io.StringIO())
-    for k in range(1, 41):  # 40 steps of 2 ms
+    progress = Progress("punching", 100, "steps", stream=io.StringIO(), await_remeasure=True)
+    for k in range(1, 41):  # 40 steps of 2 ms: the approach, whose rate foretells nothing
         time.sleep(0.002)
         progress.update(k)
+        assert progress.eta_text() == "ETA --"  # however long it has been measured
     progress.remeasure()
     assert progress.eta_text() == "ETA --"
     for k in range(41, 61):  # 20 steps of 10 ms

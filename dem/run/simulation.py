@@ -395,8 +395,10 @@ class Simulation:
         max_steps = math.ceil(limit / parameters.dt - 1e-9)
         elapsed, rest = self.scene.time - loop.start_time, run.rest_steps * parameters.dt
         end = guards.drive_end(self.scene, rest) if drive_punch and until_rest else None
+        approach = end is not None and not self.progress.punch_peak_force  # not bearing yet
         bar = self._bars.open(name, limit, "s", may_stop_early=until_rest, start=elapsed,
-                              expected=None if end is None else elapsed + end)  # fmt: skip
+                              expected=None if end is None else elapsed + end,
+                              await_remeasure=approach)  # fmt: skip
         for k in range(loop.done, max_steps):
             self._clean_point()
             snapshot = self.scene.copy()
