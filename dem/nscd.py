@@ -61,6 +61,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dem import parallel_sweep
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL, CandidateTable
@@ -508,16 +509,8 @@ def _sweeps(
         return gauss_seidel.sweep_until_change(
             *common, order, params.symmetric, relaxation, params.tolerance, budget
         )
-    if order is None:
-        order = np.arange(rows.size, dtype=np.int64)
-    coloured = np.empty_like(order)
-    colour_start = np.zeros(gauss_seidel.MAX_COLOURS + 2, dtype=np.int64)
-    n_colours = gauss_seidel.colour_contacts(
-        arguments[0], arguments[1], arguments[2], order, scene.bodies.count,
-        punch_inv_mass > 0.0, coloured, colour_start,
-    )  # fmt: skip
-    return gauss_seidel.sweep_coloured_until_change(
-        *common, coloured, colour_start, n_colours, params.symmetric, relaxation,
+    return parallel_sweep.sweep(
+        scene, arguments, common, order, punch_inv_mass > 0.0, params.symmetric, relaxation,
         params.tolerance, budget,
     )  # fmt: skip
 
