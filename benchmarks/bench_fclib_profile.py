@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -131,8 +132,54 @@ def workbench(problem: Problem, variant: str, tol: float, cap: int, repeats: int
             "cpu": statistics.median(cpus), "setup": setup}  # fmt: skip
 
 
-def siconos(paths: list[Path], tol: float, cap: int, repeats: int) -> dict | str:
-    """Siconos NSGS on each problem: {name: row}, or a string saying why it cannot run."""
+class SiconosServer:
+    """Siconos's runner in ``--serve`` mode: one solve a request, so the caller can
+    interleave its own solves with Siconos's problem by problem (``siconos_fclib_runner.py``).
+
+    Use as a context manager; :meth:`solve` returns the row of one solve, its error
+    re-measured with the workbench's definition (:func:`dem.nsgs.relative_error`).
+    """
+
+    def __init__(self, paths: list[Path]):
+        self.folder = Path(tempfile.mkdtemp(prefix="fclib_siconos_"))
+        self.problems = {}
+        for path in paths:
+            problem = load(path)
+            W = sp.csr_matrix(problem.W)
+            np.savez(self.folder / f"{problem.name}.npz", dim=problem.dim, data=W.data,
+                     indices=W.indices, indptr=W.indptr, q=problem.q, mu=problem.mu)  # fmt: skip
+            self.problems[problem.name] = problem
+        self.process = subprocess.Popen(
+            [SYSTEM_PYTHON, str(RUNNER), "--serve", str(self.folder)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+
+    def __enter__(self) -> SiconosServer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        try:
+            self.process.communicate("\n", timeout=30)
+        except (subprocess.TimeoutExpired, OSError, ValueError):
+            self.process.kill()
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def solve(self, name: str, tol: float, cap: int) -> dict:
+        self.process.stdin.write(json.dumps({"name": name, "tol": tol, "cap": cap}) + "\n")
+        self.process.stdin.flush()
+        line = self.process.stdout.readline()
+        if not line:
+            raise RuntimeError(f"the Siconos runner stopped: {self.process.stderr.read()[-500:]}")
+        row = json.loads(line)
+        r = np.load(self.folder / f"{name}.r.npy")
+        error = nsgs.relative_error(self.problems[name], r)
+        return {"sweeps": row["iterations"], "error": error, "siconos error": row["error"],
+                "solved": error <= tol * 1.0001, "time": row["time"], "cpu": row["cpu"],
+                "info": row["info"]}  # fmt: skip
+
+
+def siconos_unavailable() -> str | None:
+    """Why Siconos cannot run here, or None."""
     if not Path(SYSTEM_PYTHON).exists():
         return f"{SYSTEM_PYTHON} is missing"
     check = subprocess.run([SYSTEM_PYTHON, "-c", "import siconos.numerics, scipy"],
@@ -140,33 +187,43 @@ def siconos(paths: list[Path], tol: float, cap: int, repeats: int) -> dict | str
     if check.returncode != 0:
         return ("Siconos cannot be imported by /usr/bin/python3 (apt-get install -y "
                 f"python3-siconos python3-scipy): {check.stderr.strip().splitlines()[-1]}")  # fmt: skip
-    folder = Path(tempfile.mkdtemp(prefix="fclib_siconos_"))
-    try:
-        problems = {}
-        for path in paths:
-            problem = load(path)
-            W = sp.csr_matrix(problem.W)
-            np.savez(folder / f"{problem.name}.npz", dim=problem.dim, data=W.data,
-                     indices=W.indices, indptr=W.indptr, q=problem.q, mu=problem.mu)  # fmt: skip
-            problems[problem.name] = problem
-        out = subprocess.run(
-            [SYSTEM_PYTHON, str(RUNNER), str(folder), str(tol), str(cap), str(repeats)],
-            capture_output=True, text=True,
-        )  # fmt: skip
-        if out.returncode != 0:
-            return f"the Siconos runner failed: {out.stderr.strip().splitlines()[-1:]}"
-        rows = {}
-        for line in out.stdout.splitlines():
-            row = json.loads(line)
-            r = np.load(folder / f"{row['name']}.r.npy")
-            error = nsgs.relative_error(problems[row["name"]], r)
-            rows[row["name"]] = {"sweeps": row["iterations"], "error": error,
-                                 "siconos error": row["error"], "solved": error <= tol * 1.0001,
-                                 "time": row["time"], "cpu": row.get("cpu", float("nan")),
-                                 "info": row["info"]}  # fmt: skip
-        return rows
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+    return None
+
+
+def side_by_side(
+    problem: Problem, server: SiconosServer, tol: float, cap: int, repeats: int
+) -> tuple[dict, dict]:
+    """The default workbench solve and Siconos's, interleaved repeat by repeat.
+
+    Repeat i runs the workbench then Siconos for even i, Siconos then the workbench for
+    odd i (so a load that drifts within the problem's measurement falls on both alike);
+    each row gets the medians of the wall and the CPU time over the repeats, every
+    repeat's times (``times``, ``cpus``) and the load average when measured.
+    """
+    prepared = nsgs.prepare(problem)
+    mine = {"time": [], "cpu": []}
+    theirs = {"time": [], "cpu": []}
+    outcome = other = None
+    load_before = os.getloadavg()[0]
+    for repeat in range(repeats):
+        for who in (0, 1) if repeat % 2 == 0 else (1, 0):
+            if who == 0:
+                started, cpu = time.perf_counter(), time.process_time()
+                outcome = nsgs.solve(prepared, tol=tol, max_iter=cap)
+                mine["time"].append(time.perf_counter() - started)
+                mine["cpu"].append(time.process_time() - cpu)
+            else:
+                other = server.solve(problem.name, tol, cap)
+                theirs["time"].append(other["time"])
+                theirs["cpu"].append(other["cpu"])
+    load = 0.5 * (load_before + os.getloadavg()[0])
+    ours = {"sweeps": outcome.iterations, "error": outcome.error, "solved": outcome.converged,
+            "time": statistics.median(mine["time"]), "cpu": statistics.median(mine["cpu"]),
+            "times": mine["time"], "cpus": mine["cpu"], "load": load}  # fmt: skip
+    other = {**other, "time": statistics.median(theirs["time"]),
+             "cpu": statistics.median(theirs["cpu"]), "times": theirs["time"],
+             "cpus": theirs["cpu"], "load": load}  # fmt: skip
+    return ours, other
 
 
 def profile(rows: list[dict], solvers: list[str], tol: float, taus: np.ndarray) -> dict:
@@ -231,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     global TOLERANCES
     TOLERANCES = tuple(args.tolerances or TOLERANCES)
     cap = CAPS[args.size]
-    repeats = args.repeats or (1 if args.size == "tiny" else 3)
+    repeats = args.repeats or (1 if args.size == "tiny" else 5)
     variants = list(VARIANTS) if args.size == "full" else list(QUICK_VARIANTS)
     paths = sorted(DATA.glob("*.hdf5"), key=lambda p: (p.name.startswith("fc2d"), p.name.lower()))
     if args.size == "tiny":
@@ -241,32 +298,40 @@ def main(argv: list[str] | None = None) -> int:
     nsgs.warm_up()
     with local_setup(1.0, True):
         nsgs.warm_up()
+    why_not = "--no-siconos" if args.no_siconos else siconos_unavailable()
+    uptime_before = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     rows = []
-    for path in paths:
-        problem = load(path)
-        for tol in TOLERANCES:
-            for variant in variants:
-                row = workbench(problem, variant, tol, cap, repeats)
-                rows.append({"problem": problem.name, "d": problem.dim, "nc": problem.n_contacts,
-                             "tol": tol, "solver": variant, **row})  # fmt: skip
-        print(f"{problem.name}: done", flush=True)
-    solvers = list(variants)
-    siconos_note = "Siconos not run (--no-siconos)."
-    if not args.no_siconos:
-        for tol in TOLERANCES:
-            result = siconos(paths, tol, cap, repeats)
-            if isinstance(result, str):
-                siconos_note = f"Siconos NSGS not in the profile: {result}."
-                break
-            for path in paths:
-                problem = load(path)
-                rows.append({"problem": problem.name, "d": problem.dim, "nc": problem.n_contacts,
-                             "tol": tol, "solver": "Siconos NSGS", **result[problem.name]})  # fmt: skip
-        else:
-            solvers.append("Siconos NSGS")
-            siconos_note = ("Siconos 4.4 NSGS (python3-siconos, default options: "
-                            "its own local solver and error evaluation), same cap; `solved` "
-                            "by the error re-measured here.")  # fmt: skip
+    server = None if why_not else SiconosServer(paths)
+    try:
+        for path in paths:
+            problem = load(path)
+            head = {"problem": problem.name, "d": problem.dim, "nc": problem.n_contacts}
+            for tol in TOLERANCES:
+                if server is not None:
+                    # The comparison the issue asks for: the default and Siconos interleaved.
+                    ours, theirs = side_by_side(problem, server, tol, cap, repeats)
+                    rows.append({**head, "tol": tol, "solver": "default", **ours})
+                    rows.append({**head, "tol": tol, "solver": "Siconos NSGS", **theirs})
+                for variant in variants:
+                    if server is not None and variant == "default":
+                        continue
+                    row = workbench(problem, variant, tol, cap, repeats)
+                    rows.append({**head, "tol": tol, "solver": variant, **row})
+            print(f"{problem.name}: done", flush=True)
+    finally:
+        if server is not None:
+            server.__exit__(None, None, None)
+    uptime_after = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    solvers = list(dict.fromkeys(["default", *variants])) if server else list(variants)
+    if server is None:
+        siconos_note = f"Siconos NSGS not in the profile: {why_not}."
+    else:
+        solvers.append("Siconos NSGS")
+        siconos_note = ("Siconos 4.4 NSGS (python3-siconos, default options: "
+                        "its own local solver and error evaluation), same tolerance and cap, "
+                        f"interleaved with the default solve repeat by repeat ({repeats} each, "
+                        "alternating which goes first); `solved` by the error re-measured "
+                        f"here. uptime before: `{uptime_before}`; after: `{uptime_after}`.")  # fmt: skip
     taus = np.logspace(0, 3, 200)
     curves = {tol: profile(rows, solvers, tol, taus) for tol in TOLERANCES}
     date = subprocess.run(["date"], capture_output=True, text=True).stdout.strip()
@@ -323,7 +388,8 @@ def main(argv: list[str] | None = None) -> int:
         detail.append({"problem": r["problem"], "tol": r["tol"], "solver": r["solver"],
                        "sweeps": r["sweeps"], "error": r["error"], "solved": r["solved"],
                        "time [ms]": r["time"] * 1e3, "CPU [ms]": r.get("cpu", float("nan")) * 1e3,
-                       "setup [ms]": r.get("setup", float("nan")) * 1e3})  # fmt: skip
+                       "setup [ms]": r.get("setup", float("nan")) * 1e3,
+                       "load": r.get("load", float("nan"))})  # fmt: skip
     text = [
         "", f"## FCLIB performance profile (`benchmarks/bench_fclib_profile.py --size {args.size}`), {date}",
         "", f"Machine: {where}. {len(paths)} problems, tolerances {TOLERANCES}, at most {cap} "
@@ -335,6 +401,8 @@ def main(argv: list[str] | None = None) -> int:
         markdown_table(detail), "", "</details>", "",
     ]  # fmt: skip
     (args.out / "fclib_profile.md").write_text("\n".join(text))
+    (args.out / "fclib_profile.json").write_text(json.dumps(
+        {"uptime": [uptime_before, uptime_after], "rows": rows}, default=float, indent=0))  # fmt: skip
     print("\n".join(text[:8]))
     if not args.no_append:
         append_results(text)

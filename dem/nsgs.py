@@ -106,10 +106,13 @@ class Solution(NamedTuple):
 class PreparedProblem(NamedTuple):
     """A :class:`~dem.fclib.Problem` validated once and set up for :func:`solve`.
 
-    Holds W as CSR arrays, q, μ, each contact's diagonal block, its inverse, local
-    solver and step ρ (module docstring), ‖q‖ and the work buffers of a solve: solving
-    the same problem again (other tolerances, starts or options) then costs the sweeps
-    only, as Siconos's driver does on a matrix already in its storage.
+    Holds W as CSR arrays and in block-sparse rows of d×d blocks (``block_indptr``,
+    ``block_indices``, ``block_data``, :mod:`dem._kernels.nsgs`; the sweeps walk these,
+    the separate checks of ``check_every`` > 1 the CSR), q, μ, each contact's diagonal
+    block, its inverse, local solver and step ρ (module docstring), ‖q‖ and the work
+    buffers of a solve: solving the same problem again (other tolerances, starts or
+    options) then costs the sweeps only, as Siconos's driver does on a matrix already in
+    its storage.
     """
 
     name: str
@@ -126,6 +129,10 @@ class PreparedProblem(NamedTuple):
     norm_q: float
     u: np.ndarray
     work: np.ndarray
+    block_indptr: np.ndarray
+    block_indices: np.ndarray
+    block_data: np.ndarray
+    r_old: np.ndarray
 
 
 def prepare(problem: Problem) -> PreparedProblem:
@@ -141,10 +148,15 @@ def prepare(problem: Problem) -> PreparedProblem:
     indices = W.indices.astype(np.int64)
     data = np.ascontiguousarray(W.data, dtype=np.float64)
     blocks, inverse_blocks, local_kind, rho = _local_setup(indptr, indices, data, dim, mu)
+    # d×d blocks with their entries contiguous, one column index a block (scipy keeps the
+    # blocks of a row in column order: the order of the CSR row, so the same sums).
+    bsr = sp.bsr_matrix(W, blocksize=(dim, dim))
+    bsr.sort_indices()
     return PreparedProblem(
         str(getattr(problem, "name", "")), dim, indptr, indices, data, q, mu, blocks,
         inverse_blocks, local_kind, rho, float(np.linalg.norm(q)), np.empty(q.shape[0]),
-        np.empty(dim),
+        np.empty(dim), bsr.indptr.astype(np.int64), bsr.indices.astype(np.int64),
+        np.ascontiguousarray(bsr.data, dtype=np.float64).reshape(-1), np.empty(q.shape[0]),
     )  # fmt: skip
 
 
@@ -183,8 +195,10 @@ def solve(
     check_every : int
         Measure the error every this many sweeps. 1 (default): each check is fused into
         the next sweep's pass over W (the same error, at an extra multiply-add a matrix
-        entry; :func:`dem._kernels.nsgs.sweep_until_natural_map`); more: a separate pass
-        over W every ``check_every`` sweeps.
+        entry), W walked in d×d blocks
+        (:func:`dem._kernels.nsgs.sweep_blocks_until_natural_map`); more: a separate pass
+        over W every ``check_every`` sweeps, W walked in CSR
+        (:func:`dem._kernels.nsgs.sweep_until_natural_map`).
     local_max_iter : int
         Cap on the predictor–corrector iterations of one local slip solve.
 
@@ -228,28 +242,19 @@ def solve(
     chunk = max(1, _CHUNK_VISITS // (data.shape[0] + m))
     chunk = max(check_every, chunk - chunk % check_every)
     while error > tol and sweeps < max_iter:
-        taken, error, _capped = kernels.sweep_until_natural_map(
-            indptr,
-            indices,
-            data,
-            q,
-            mu,
-            dim,
-            blocks,
-            inverse_blocks,
-            local_kind,
-            rho,
-            r,
-            u,
-            tol,
-            min(chunk, max_iter - sweeps),
-            check_every,
-            norm_q,
-            float(omega),
-            _LOCAL_TOLERANCE,
-            local_max_iter,
-            error,
-        )
+        n_sweeps = min(chunk, max_iter - sweeps)
+        if check_every == 1:
+            taken, error, _capped = kernels.sweep_blocks_until_natural_map(
+                prepared.block_indptr, prepared.block_indices, prepared.block_data, q, mu,
+                dim, blocks, inverse_blocks, local_kind, rho, r, u, prepared.r_old, tol,
+                n_sweeps, norm_q, float(omega), _LOCAL_TOLERANCE, local_max_iter, error,
+            )  # fmt: skip
+        else:
+            taken, error, _capped = kernels.sweep_until_natural_map(
+                indptr, indices, data, q, mu, dim, blocks, inverse_blocks, local_kind, rho,
+                r, u, tol, n_sweeps, check_every, norm_q, float(omega), _LOCAL_TOLERANCE,
+                local_max_iter, error,
+            )  # fmt: skip
         sweeps += taken
     if prepared is problem:
         u = u.copy()  # the buffer stays with the prepared problem
@@ -434,10 +439,12 @@ def _integer(name: str, value: int, minimum: int) -> int:
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) the kernels on a one-contact problem."""
+    """Compile (or load from the cache) the kernels on a one-contact problem, both layouts."""
     for dim in (2, 3):
         W = sp.csr_matrix(np.diag([1.0] + [2.0] * (dim - 1)) + 0.1 * np.ones((dim, dim)))
         q = np.zeros(dim)
         q[0] = -1.0
         q[1] = 0.5
-        solve(Problem("warm-up", "", dim, W, q, np.array([0.3])), tol=1e-12, max_iter=3)
+        problem = Problem("warm-up", "", dim, W, q, np.array([0.3]))
+        solve(problem, tol=1e-12, max_iter=3)  # the block kernel (fused checks)
+        solve(problem, tol=1e-12, max_iter=3, check_every=2)  # the CSR kernel

@@ -64,3 +64,75 @@ def test_fused_check_reports_the_error_of_the_iterate_it_returns():
     # The local tolerance follows the error one sweep later: other local stops, about the
     # same sweeps (measured 204 against 204 at 1e-4; a few per cent is the allowance).
     assert abs(fused.iterations - sweeps) <= max(3, 0.05 * sweeps)
+
+
+def csr_and_block_sweeps(prepared, tol, n_sweeps, omega, local_kind=None, start=None):
+    """The CSR kernel (fused check) and the block kernel from the same start: their outputs."""
+    p = prepared
+    kind = p.local_kind if local_kind is None else local_kind
+    outputs = []
+    for blocked in (False, True):
+        r = np.zeros(p.q.shape[0]) if start is None else start.copy()
+        u = np.empty_like(r)
+        if blocked:
+            out = kernels.sweep_blocks_until_natural_map(
+                p.block_indptr, p.block_indices, p.block_data, p.q, p.mu, p.dim, p.blocks,
+                p.inverse_blocks, kind, p.rho, r, u, p.r_old, tol, n_sweeps, p.norm_q, omega,
+                0.1, 1000, 1.0,
+            )  # fmt: skip
+        else:
+            out = kernels.sweep_until_natural_map(
+                p.indptr, p.indices, p.data, p.q, p.mu, p.dim, p.blocks, p.inverse_blocks,
+                kind, p.rho, r, u, tol, n_sweeps, 1, p.norm_q, omega, 0.1, 1000, 1.0,
+            )  # fmt: skip
+        outputs.append((r, u, out))
+    return outputs
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "KaplasTower-i1061-4",  # 3D, iterated local solves
+        "Spheres-i099-356-679-condensed",  # 3D, diagonal and iterated blocks
+        "fc2d_granularflowonwall_02020_00213",  # 2D, diagonal and general blocks, zeros in blocks
+        "fc2d_FrictionContactProblem00727",  # 2D, diagonal blocks
+    ],
+)
+@pytest.mark.parametrize("omega", [1.0, 0.9])
+def test_block_kernel_is_the_csr_kernel_bitwise(name, omega):
+    """W in d×d blocks: the same sums in the same order and the scalar local solvers, so
+    the same iterate, velocities, sweeps and error, to the bit; at the end of a call
+    (here 60 sweeps, below the tolerance reached) and at a stop on the tolerance."""
+    prepared = nsgs.prepare(load(DATA / f"{name}.hdf5"))
+    for tol, n_sweeps in ((1e-30, 60), (1e-3, 10_000)):
+        (r1, u1, out1), (r2, u2, out2) = csr_and_block_sweeps(prepared, tol, n_sweeps, omega)
+        assert out1 == out2
+        assert np.array_equal(r1, r2) and np.array_equal(u1, u2)
+    assert out1[1] <= 1e-3  # the second pair stopped on the tolerance
+
+
+@pytest.mark.parametrize(
+    "name", ["fc2d_FrictionContactProblem00071", "Box_Stacks-i0122-82-5-condensed"]
+)
+def test_block_kernel_with_every_local_solve_iterated_is_the_csr_kernel(name):
+    """The profile's "iterated local" variant (every contact by the predictor–corrector),
+    which the block kernel serves through the array solvers, from a warm start."""
+    prepared = nsgs.prepare(load(DATA / f"{name}.hdf5"))
+    kind = np.full_like(prepared.local_kind, kernels.LOCAL_ITERATED)
+    start = nsgs.solve(prepared, tol=1e-2).r
+    (r1, u1, out1), (r2, u2, out2) = csr_and_block_sweeps(prepared, 1e-6, 500, 1.0, kind, start)
+    assert out1 == out2 and out1[1] <= 1e-6
+    assert np.array_equal(r1, r2) and np.array_equal(u1, u2)
+
+
+def test_block_error_is_the_csr_error_bitwise():
+    rng = np.random.default_rng(3)
+    for name in ("KaplasTower-i1061-4", "fc2d_granularflowonwall_02020_00213"):
+        p = nsgs.prepare(load(DATA / f"{name}.hdf5"))
+        r = rng.normal(size=p.q.shape[0])
+        u1, u2 = np.empty_like(r), np.empty_like(r)
+        e1 = kernels.natural_map_error(p.indptr, p.indices, p.data, p.q, p.mu, p.dim, r, u1, p.work)
+        e2 = kernels.natural_map_error_blocks(
+            p.block_indptr, p.block_indices, p.block_data, p.q, p.mu, p.dim, r, u2, p.work
+        )
+        assert e1 == e2 and np.array_equal(u1, u2)

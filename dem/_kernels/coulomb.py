@@ -307,3 +307,136 @@ def solve_block(
     return bipotential_local_iteration(
         b, W, mu, rho, r, work_u, work_tau, tolerance, max_iterations
     )
+
+
+# --------------------------------------------------------------------------- scalar twins
+#
+# The same local solvers on scalars, for the FCLIB sweep kernels (dem/_kernels/nsgs.py):
+# an array argument a contact (a slice of the blocks, or the length-d scratch vectors)
+# costs a reference count and keeps the values in memory, about 100 ns a contact on the
+# 2D problems, more than the contact's share of the matrix product. Each twin performs
+# the operations of its array version in the same order, so its results are the same bits
+# (tests/test_coulomb.py checks it on random inputs).
+
+
+@njit(**JIT)
+def diagonal_exact_2d(b0: float, b1: float, w_n: float, w_t: float, mu: float) -> tuple:
+    """:func:`solve_diagonal_exact` for d = 2 on scalars: returns (r_n, r_t)."""
+    if b0 >= 0.0:
+        return 0.0, 0.0
+    r_n = -b0 / w_n
+    norm_bt = math.sqrt(b1 * b1)
+    if norm_bt <= mu * r_n * w_t:
+        return r_n, -b1 / w_t
+    scale = -mu * r_n / norm_bt
+    return r_n, scale * b1
+
+
+@njit(**JIT)
+def diagonal_exact_3d(b0: float, b1: float, b2: float, w_n: float, w_t: float, mu: float) -> tuple:
+    """:func:`solve_diagonal_exact` for d = 3 on scalars: returns (r_n, r_t1, r_t2)."""
+    if b0 >= 0.0:
+        return 0.0, 0.0, 0.0
+    r_n = -b0 / w_n
+    norm_bt = math.sqrt(b1 * b1 + b2 * b2)
+    if norm_bt <= mu * r_n * w_t:
+        return r_n, -b1 / w_t, -b2 / w_t
+    scale = -mu * r_n / norm_bt
+    return r_n, scale * b1, scale * b2
+
+
+@njit(**JIT)
+def exact_2d(
+    b0: float, b1: float, w_nn: float, w_nt: float, w_tn: float, w_tt: float, mu: float
+) -> tuple:
+    """:func:`solve_2d_exact` on scalars: returns (r_n, r_t, status), status −1 when no
+    case fits (r is then (0, 0) and must not be used)."""
+    if b0 >= 0.0:
+        return 0.0, 0.0, STATUS_NO_CONTACT
+    det = w_nn * w_tt - w_nt * w_tn
+    stick_t = 0.0
+    if det > 0.0:
+        stick_n = -(w_tt * b0 - w_nt * b1) / det
+        stick_t = -(w_nn * b1 - w_tn * b0) / det
+        if stick_n >= 0.0 and abs(stick_t) <= mu * stick_n:
+            return stick_n, stick_t, STATUS_STICK
+    first = -1.0 if stick_t > 0.0 else 1.0
+    for attempt in range(2):
+        sign = first if attempt == 0 else -first
+        denominator = w_nn - sign * mu * w_nt
+        if denominator <= 0.0:
+            continue
+        r_n = -b0 / denominator
+        u_t = b1 + (w_tn - sign * mu * w_tt) * r_n
+        slack = 1e-12 * (abs(b1) + (abs(w_tn) + mu * abs(w_tt)) * r_n)
+        if sign * u_t >= -slack:
+            return r_n, -sign * mu * r_n, STATUS_SLIP
+    return 0.0, 0.0, -1
+
+
+@njit(**JIT)
+def block_3d(
+    b0: float,
+    b1: float,
+    b2: float,
+    W: np.ndarray,
+    W_inverse: np.ndarray,
+    alpha: int,
+    mu: float,
+    rho: float,
+    r0: float,
+    r1: float,
+    r2: float,
+    tolerance: float,
+    max_iterations: int,
+) -> tuple:
+    """:func:`solve_block` for d = 3 on scalars, the block ``W[alpha]`` (and its inverse
+    ``W_inverse[alpha]``) read in place from the (nc, 3, 3) arrays.
+
+    (r0, r1, r2) is the warm start. Returns (r_n, r_t1, r_t2, taken), ``taken`` as
+    :func:`solve_block`'s return value (0: closed form; iterations, negated at the cap).
+    """
+    if b0 >= 0.0:
+        return 0.0, 0.0, 0.0, 0
+    s0 = 0.0 - W_inverse[alpha, 0, 0] * b0 - W_inverse[alpha, 0, 1] * b1
+    s0 -= W_inverse[alpha, 0, 2] * b2
+    s1 = 0.0 - W_inverse[alpha, 1, 0] * b0 - W_inverse[alpha, 1, 1] * b1
+    s1 -= W_inverse[alpha, 1, 2] * b2
+    s2 = 0.0 - W_inverse[alpha, 2, 0] * b0 - W_inverse[alpha, 2, 1] * b1
+    s2 -= W_inverse[alpha, 2, 2] * b2
+    if s0 >= 0.0 and math.sqrt(s1 * s1 + s2 * s2) <= mu * s0:
+        return s0, s1, s2, 0
+    w00, w01, w02 = W[alpha, 0, 0], W[alpha, 0, 1], W[alpha, 0, 2]
+    w10, w11, w12 = W[alpha, 1, 0], W[alpha, 1, 1], W[alpha, 1, 2]
+    w20, w21, w22 = W[alpha, 2, 0], W[alpha, 2, 1], W[alpha, 2, 2]
+    scale = max(max(max(0.0, abs(b0) * rho), abs(b1) * rho), abs(b2) * rho)
+    for iteration in range(1, max_iterations + 1):
+        u0 = b0 + w00 * r0 + w01 * r1 + w02 * r2
+        u1 = b1 + w10 * r0 + w11 * r1 + w12 * r2
+        u2 = b2 + w20 * r0 + w21 * r1 + w22 * r2
+        slide = mu * math.sqrt(u1 * u1 + u2 * u2)
+        t0 = r0 - rho * (u0 + slide)
+        t1 = r1 - rho * u1
+        t2 = r2 - rho * u2
+        norm_t = math.sqrt(t1 * t1 + t2 * t2)
+        # project_coulomb, written out.
+        if t0 >= 0.0 and norm_t <= mu * t0:
+            pass
+        elif mu * norm_t <= -t0:
+            t0 = 0.0
+            t1 = 0.0
+            t2 = 0.0
+        else:
+            r_n = (t0 + mu * norm_t) / (1.0 + mu * mu)
+            factor = mu * r_n / norm_t
+            t0 = r_n
+            t1 = factor * t1
+            t2 = factor * t2
+        change = max(max(max(0.0, abs(t0 - r0)), abs(t1 - r1)), abs(t2 - r2))
+        size = max(max(max(scale, abs(t0)), abs(t1)), abs(t2))
+        r0 = t0
+        r1 = t1
+        r2 = t2
+        if change <= tolerance * size:
+            return r0, r1, r2, iteration
+    return r0, r1, r2, -max_iterations
