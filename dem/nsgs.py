@@ -43,6 +43,7 @@ velocities as Siconos does, so on a badly scaled W (max |W| = 2e-5 in
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -222,7 +223,7 @@ def solve(
     max_iter = _integer("max_iter", max_iter, 0)
     check_every = _integer("check_every", check_every, 1)
     local_max_iter = _integer("local_max_iter", local_max_iter, 1)
-    if not (isinstance(omega, int | float) and 0.0 < omega < 2.0):
+    if not (isinstance(omega, _REALS) and 0.0 < omega < 2.0):
         raise InputError("omega", omega, "must be in (0, 2)")
     if r0 is None:
         r = np.zeros(m)
@@ -234,28 +235,34 @@ def solve(
     blocks, inverse_blocks = prepared.blocks, prepared.inverse_blocks
     local_kind, rho, norm_q = prepared.local_kind, prepared.rho, prepared.norm_q
     u, work = prepared.u, prepared.work
-    residual, norm_r, norm_u = kernels.natural_map_error(
-        indptr, indices, data, q, mu, dim, r, u, work
-    )
-    error = _relative(residual, norm_q, norm_r, norm_u)
-    sweeps = 0
+    omega = float(omega)
     chunk = max(1, _CHUNK_VISITS // (data.shape[0] + m))
-    chunk = max(check_every, chunk - chunk % check_every)
-    while error > tol and sweeps < max_iter:
-        n_sweeps = min(chunk, max_iter - sweeps)
-        if check_every == 1:
+    if check_every == 1:
+        # The first call measures the start's error itself (error −1: unknown), so a
+        # small problem is one kernel call.
+        sweeps, error = 0, -1.0
+        while sweeps == 0 and error < 0.0 or error > tol and sweeps < max_iter:
             taken, error, _capped = kernels.sweep_blocks_until_natural_map(
                 prepared.block_indptr, prepared.block_indices, prepared.block_data, q, mu,
                 dim, blocks, inverse_blocks, local_kind, rho, r, u, prepared.r_old, tol,
-                n_sweeps, norm_q, float(omega), _LOCAL_TOLERANCE, local_max_iter, error,
-            )  # fmt: skip
-        else:
-            taken, error, _capped = kernels.sweep_until_natural_map(
-                indptr, indices, data, q, mu, dim, blocks, inverse_blocks, local_kind, rho,
-                r, u, tol, n_sweeps, check_every, norm_q, float(omega), _LOCAL_TOLERANCE,
+                min(chunk, max_iter - sweeps), norm_q, omega, _LOCAL_TOLERANCE,
                 local_max_iter, error,
             )  # fmt: skip
-        sweeps += taken
+            sweeps += taken
+    else:
+        residual, norm_r, norm_u = kernels.natural_map_error(
+            indptr, indices, data, q, mu, dim, r, u, work
+        )
+        error = _relative(residual, norm_q, norm_r, norm_u)
+        sweeps = 0
+        chunk = max(check_every, chunk - chunk % check_every)
+        while error > tol and sweeps < max_iter:
+            taken, error, _capped = kernels.sweep_until_natural_map(
+                indptr, indices, data, q, mu, dim, blocks, inverse_blocks, local_kind, rho,
+                r, u, tol, min(chunk, max_iter - sweeps), check_every, norm_q, omega,
+                _LOCAL_TOLERANCE, local_max_iter, error,
+            )  # fmt: skip
+            sweeps += taken
     if prepared is problem:
         u = u.copy()  # the buffer stays with the prepared problem
     return Solution(r=r, u=u, iterations=sweeps, error=float(error), converged=bool(error <= tol))
@@ -427,13 +434,17 @@ def _relative(residual: float, norm_q: float, norm_r: float, norm_u: float) -> f
 
 
 def _positive_finite(name: str, value: float) -> float:
-    if not isinstance(value, int | float) or not np.isfinite(value) or value <= 0.0:
+    if not isinstance(value, _REALS) or not math.isfinite(value) or value <= 0.0:
         raise InputError(name, value, "must be a finite number > 0")
     return float(value)
 
 
+_INTEGERS = (int, np.integer)
+_REALS = (int, float)
+
+
 def _integer(name: str, value: int, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+    if isinstance(value, bool) or not isinstance(value, _INTEGERS) or value < minimum:
         raise InputError(name, value, f"must be an integer ≥ {minimum}")
     return int(value)
 

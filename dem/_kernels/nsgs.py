@@ -363,6 +363,8 @@ def sweep_blocks_until_natural_map(
     problems. The gain is the layout (one column index a block instead of one an entry,
     and no test of the diagonal block an entry) and scalar code for d = 2 and d = 3 (no
     array slice a contact). ``r_old`` (d·nc,) is scratch (the copy of the last iterate).
+    A negative ``start_error`` means "not known": the kernel measures the start's error
+    first (u = W r + q in ``u``) and returns 0 sweeps if it is ≤ ``tolerance`` already.
     """
     if dim == 3:
         return _sweeps_3d(
@@ -395,6 +397,14 @@ def _sweeps_3d(
     work = np.empty(3)
     error = start_error
     capped = 0
+    if error < 0.0:  # not known: measure it (one call for a whole small solve)
+        residual, norm_r, norm_u = natural_map_error_blocks(
+            block_indptr, block_indices, block_data, q, mu, 3, r, u, work
+        )
+        scale = max(norm_q, max(norm_r, norm_u))
+        error = residual / scale if scale > 2.220446049250313e-16 else residual
+        if error <= tolerance:
+            return 0, error, capped
     for sweep in range(1, n_sweeps + 1):
         local_tol = local_tolerance * min(max(error, tolerance), 1e-2)
         r_old[:] = r
@@ -473,6 +483,14 @@ def _sweeps_2d(
     work_tau = np.empty(2)
     error = start_error
     capped = 0
+    if error < 0.0:  # not known: measure it (one call for a whole small solve)
+        residual, norm_r, norm_u = natural_map_error_blocks(
+            block_indptr, block_indices, block_data, q, mu, 2, r, u, work
+        )
+        scale = max(norm_q, max(norm_r, norm_u))
+        error = residual / scale if scale > 2.220446049250313e-16 else residual
+        if error <= tolerance:
+            return 0, error, capped
     for sweep in range(1, n_sweeps + 1):
         local_tol = local_tolerance * min(max(error, tolerance), 1e-2)
         r_old[:] = r
