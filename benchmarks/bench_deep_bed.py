@@ -69,6 +69,7 @@ VARIANTS = {
     "upward+parallel": {"sweep_order": "upward", "parallel": True},
     "tolerance 3e-4": {"tolerance": 3e-4},
     "symmetric, tolerance 3e-4": {"symmetric": True, "tolerance": 3e-4},
+    "extrapolated": {"warm_start": "extrapolated"},
 }
 #: What `demfem bench` runs (the others by --variants).
 DEFAULT_VARIANTS = ("baseline", "upward", "symmetric", "omega 1.3", "tolerance 3e-4")
@@ -112,14 +113,19 @@ def parameters_of(case, **overrides) -> NscdParameters:
     return replace(base, **overrides)
 
 
-def punching_case():
-    """The flagship punching: ``punch_2d`` from its committed bed, heat off."""
+def punching_case(seed: int | None = None):
+    """The flagship punching: ``punch_2d`` from its committed bed, heat off (``seed``
+    unused: the bed is the committed one, so the punching is one run)."""
     return load_case(CASES_DIR / "punch_2d.toml", ["heat.enabled=false"])
 
 
-def punch_3d_case():
-    """The deposition of ``punch_3d`` (2000 spheres of 1–2 mm), heat off."""
-    return load_case(CASES_DIR / "punch_3d.toml", ["heat.enabled=false", "run.duration=0"])
+def punch_3d_case(seed: int | None = None):
+    """The deposition of ``punch_3d`` (2000 spheres of 1–2 mm), heat off; ``seed`` (None:
+    the case's) seeds its loose packing."""
+    overrides = ["heat.enabled=false", "run.duration=0"]
+    if seed is not None:
+        overrides.append(f"case.seed={seed}")
+    return load_case(CASES_DIR / "punch_3d.toml", overrides)
 
 
 #: Scene name → (case builder, steps); the deep bed's size and steps are in SIZES.
@@ -216,22 +222,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=None, help="deposition steps")
     parser.add_argument("--variants", nargs="*", default=None, choices=sorted(VARIANTS))
     parser.add_argument("--samples", type=int, default=4, help="states for the accuracy check")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of the deposited packing (deep_bed, punch_3d; default the "
+                             "scene's own)")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("bench-results/deep_bed"))
     parser.add_argument("--record", action="store_true", help="append to benchmarks/RESULTS.md")
     args = parser.parse_args(argv)
     builder, steps = SCENES[args.scene]
     if builder is None:
         count, width, depth, steps = SIZES[args.size]
-        case = deep_bed_case(count, width, depth)
+        case = deep_bed_case(count, width, depth, *(() if args.seed is None else (args.seed,)))
         title = f"{args.size}: {count} spheres of 6.4 mm in {width} × {depth} m"
     else:
-        case = builder()
+        case = builder(args.seed)
         count = case.particles.count
         punching = case.run.duration > 0
         title = f"{args.scene}: {count} particles, {case.dim}D, " + (
             "the punching from the committed bed" if punching else "deposition"
         )
         args.size = args.scene
+    if args.seed is not None:
+        title += f", seed {args.seed}"
+        args.size = f"{args.size}_seed{args.seed}"
     steps = args.steps or steps
     names = args.variants or list(DEFAULT_VARIANTS)
     variants = {name: VARIANTS[name] for name in names}

@@ -42,6 +42,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "tests"))
 
 from common import append_results, machine, markdown_table  # noqa: E402
 
@@ -82,9 +83,11 @@ def run_one(scene_name: str, count: int, steps: int, wall_limit: float, out: Pat
     """Deposit ``count`` spheres for up to ``steps`` steps in this process; the record."""
     from bench_deep_bed import parameters_of, start
 
+    import dem.nscd
     from dem.nscd import nscd_step
 
-    record: dict = {"scene": scene_name, "N": count, "started": f"{datetime.now(UTC):%H:%M:%S}"}
+    record: dict = {"scene": scene_name, "N": count, "started": f"{datetime.now(UTC):%H:%M:%S}",
+                    "spatial order rows": dem.nscd.SPATIAL_ORDER_ROWS}  # fmt: skip
     path = out / f"scale_{scene_name}_{count}.json"
     record["rss after import [MB]"] = rss_mb()
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -158,7 +161,157 @@ def summarise(series: dict, cap: int) -> dict:
     }  # fmt: skip
 
 
-ROW_KEYS = ("N", "steps", "setup wall [s]", "max violation [m/s]", "wall/step median [s]",
+#: The probe's sweeps a step (tolerance ~0: every step makes exactly this many).
+PROBE_SWEEPS = 50
+#: Layers of the probe's wide packing: the widened deposition's lattice has 11–12 layers.
+PROBE_LAYERS = 11
+
+
+def probe_scene(layout: str, count: int, shuffle: bool):
+    """A simple cubic lattice of about ``count`` spheres of R = 1 mm, each overlapping its
+    six lattice neighbours (and the walls) by 2 µm, so every contact is loaded and changes
+    at every sweep, numbered x fastest, then y, then layers along z (``loose_packing``'s
+    and so the deposition's numbering): ``layout`` "cube" (N^(2/3) spheres a layer) or
+    "wide" (``PROBE_LAYERS`` layers: the widened deposition's numbering); ``shuffle``
+    renumbers the spheres at random."""
+    from mechanics_scenes import scene_of
+
+    radius = 1e-3
+    spacing = 2.0 * radius * (1.0 - 1e-3)
+    if layout == "cube":
+        side = round(count ** (1.0 / 3.0))
+        shape = (side, side, side)
+    else:
+        side = round(math.sqrt(count / PROBE_LAYERS))
+        shape = (side, side, PROBE_LAYERS)
+    grid = np.indices(shape[::-1]).reshape(3, -1)[::-1].T  # x fastest, z slowest
+    position = radius * (1.0 - 1e-3) + spacing * grid.astype(np.float64)
+    box = np.array(shape, dtype=np.float64) * spacing + 2.0 * radius
+    if shuffle:
+        position = position[np.random.default_rng(7).permutation(position.shape[0])]
+    return scene_of(position, radius, box)
+
+
+def probe(sizes: list[int], repeats: int) -> list[dict]:
+    """The cost of a contact-sweep [ns CPU] in steps of exactly PROBE_SWEEPS sweeps
+    (StepReport.sweep_cpu_time), per layout × numbering × row order (table or Morton), and
+    the bytes a sweep streams: the per-contact arrays and the body arrays."""
+    import dem.nscd
+    from dem.detection import Detector
+    from dem.nscd import NscdParameters, nscd_step
+
+    alert, skin = 1e-4, 5e-4  # m, the flagship's (bench_scaling)
+    params = NscdParameters(dt=1e-3, alert_distance=alert, tolerance=1e-300,
+                            max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
+    saved = dem.nscd.SPATIAL_ORDER_ROWS
+    rows = []
+    try:
+        for count in sizes:
+            for layout, shuffle in (("cube", False), ("wide", False), ("wide", True)):
+                scene = probe_scene(layout, count, shuffle)
+                detector = Detector(3, scene.box, alert, skin)
+                nscd_step(scene, detector, params)  # the table built
+                bodies = scene.bodies
+                state = (bodies.velocity.copy(), bodies.spin.copy(), bodies.position.copy(),
+                         scene.candidates.copy())  # fmt: skip
+                for order, threshold in (("table", 1 << 62), ("Morton, relabelled", 0)):
+                    dem.nscd.SPATIAL_ORDER_ROWS = threshold
+                    costs, walls = [], []
+                    for _ in range(repeats):
+                        # Every timed step solves the same problem from cold impulses, so
+                        # that all PROBE_SWEEPS sweeps still change them (a converged warm
+                        # start skips the body updates and times only the reads).
+                        bodies.velocity[:], bodies.spin[:], bodies.position[:] = state[:3]
+                        scene.candidates = state[3].copy()
+                        scene.candidates.impulse[:] = 0.0
+                        detector.invalidate()
+                        report = nscd_step(scene, detector, params)
+                        work = report.iterations * report.solved
+                        costs.append(report.sweep_cpu_time / work * 1e9)
+                        walls.append(report.sweep_time / work * 1e9)
+                    # kind, candidate, antagonist; frame; w_n, w_t, shift, μ; r; status
+                    contact_bytes = 3 * 8 + 9 * 8 + 4 * 8 + 3 * 8 + 8
+                    body_bytes = 3 * 8 + 3 * 8 + 3 * 8  # velocity, spin; radius, 1/m, 1/I
+                    rows.append({
+                        "N": count, "layout": layout, "numbering": "shuffled" if shuffle else "as built",
+                        "rows": order, "solved": report.solved, "loaded": report.contacts,
+                        "ns CPU/contact-sweep (median)": float(np.median(costs)),
+                        "ns wall": float(np.median(walls)),
+                        "contact arrays [MB]": report.solved * contact_bytes / 1e6,
+                        "body arrays [MB]": scene.bodies.count * body_bytes / 1e6,
+                    })  # fmt: skip
+                    print(rows[-1], flush=True)
+    finally:
+        dem.nscd.SPATIAL_ORDER_ROWS = saved
+    return rows
+
+
+def tiled_scene(scene, tiles: int):
+    """``tiles`` × ``tiles`` copies of a deposited bed side by side in x and y (one
+    R_max apart, numbered tile by tile, each in the deposition's own numbering), steel
+    spheres in one box (mechanics_scenes.scene_of), with their velocities and spins."""
+    from mechanics_scenes import scene_of
+
+    bodies = scene.bodies
+    pitch = scene.box[:2] + 2.0 * float(bodies.radius.max())
+    parts = []
+    for ty in range(tiles):
+        for tx in range(tiles):
+            shifted = bodies.position.copy()
+            shifted[:, 0] += tx * pitch[0]
+            shifted[:, 1] += ty * pitch[1]
+            parts.append(shifted)
+    box = scene.box.copy()
+    box[:2] = tiles * pitch
+    tiled = scene_of(np.concatenate(parts), np.tile(bodies.radius, tiles * tiles), box)
+    tiled.bodies.velocity[:] = np.tile(bodies.velocity, (tiles * tiles, 1))
+    tiled.bodies.spin[:] = np.tile(bodies.spin, (tiles * tiles, 1))
+    return tiled
+
+
+def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]:
+    """The widened deposition of ``count`` spheres run for ``steps`` steps, its bed then
+    tiled k × k for each k of ``tiles``: one step of exactly PROBE_SWEEPS sweeps from that
+    state (cold impulses), in the table order and in the spatial order, per contact-sweep
+    [ns CPU]: the same local structure at k² times the size."""
+    import copy
+
+    from bench_deep_bed import parameters_of, start
+
+    import dem.nscd
+    from dem.detection import Detector
+    from dem.nscd import NscdParameters, nscd_step
+
+    case = scale_case("widened", count)
+    scene, detector = start(case)
+    for _ in range(steps):
+        nscd_step(scene, detector, parameters_of(case))
+    alert, skin = case.detection.alert_distance, case.detection.skin
+    params = NscdParameters(dt=case.mechanics.dt, alert_distance=alert, tolerance=1e-300,
+                            max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
+    saved = dem.nscd.SPATIAL_ORDER_ROWS
+    rows = []
+    try:
+        for k in tiles:
+            tiled = tiled_scene(scene, k)
+            for order, threshold in (("table", 1 << 62), ("Morton, relabelled", 0)):
+                dem.nscd.SPATIAL_ORDER_ROWS = threshold
+                costs = []
+                for _ in range(repeats):
+                    trial = copy.deepcopy(tiled)
+                    report = nscd_step(trial, Detector(3, trial.box, alert, skin), params)
+                    costs.append(report.sweep_cpu_time / (report.iterations * report.solved))
+                rows.append({"deposited N": count, "steps": steps, "tiles": f"{k} × {k}",
+                             "N": tiled.bodies.count, "rows": order, "solved": report.solved,
+                             "ns CPU/contact-sweep (median)": float(np.median(costs)) * 1e9})  # fmt: skip
+                print(rows[-1], flush=True)
+    finally:
+        dem.nscd.SPATIAL_ORDER_ROWS = saved
+    return rows
+
+
+ROW_KEYS = ("N", "spatial order rows", "steps", "setup wall [s]",
+            "max violation [m/s]", "wall/step median [s]",
             "CPU/step median [s]",
             "CPU/step mean [s]", "sweeps/step mean", "sweeps p95", "at cap", "unconverged",
             "solved/step mean", "solved max", "sweep kernel CPU [ns/contact-sweep]",
@@ -176,8 +329,39 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("bench-results/scale"))
     parser.add_argument("--record", action="store_true", help="append to benchmarks/RESULTS.md")
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--spatial-rows", type=int, default=None,
+                        help="dem.nscd.SPATIAL_ORDER_ROWS for the run (default: the module's)")  # fmt: skip
+    parser.add_argument("--probe", action="store_true",
+                        help="time the sweep alone on dense packings: numbering × row order")  # fmt: skip
+    parser.add_argument("--repeats", type=int, default=3, help="steps timed a probe setting")
+    parser.add_argument("--replay", type=int, nargs="*", default=None, metavar="K",
+                        help="deposit --sizes[0] for --steps, time one fixed-sweep step of "
+                             "its bed tiled K × K (table and spatial order)")  # fmt: skip
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.probe or args.replay is not None:
+        if args.probe:
+            rows = probe(args.sizes, args.repeats)
+        else:
+            rows = replay(args.sizes[0], args.steps, args.replay or [1, 3], args.repeats)
+        with open("/proc/loadavg") as file:
+            load = " ".join(file.read().split()[:3])
+        text = "\n".join([
+            f"## Contact order {'probe' if args.probe else 'replay'}, `bench_scale.py "
+            f"{'--probe' if args.probe else '--replay ' + ' '.join(map(str, args.replay))} "
+            f"--sizes {' '.join(map(str, args.sizes))} --steps {args.steps}`", "",
+            f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC; {machine()}; load average at the end "
+            f"{load}; steps of exactly {PROBE_SWEEPS} sweeps, medians of {args.repeats}.", "",
+            markdown_table(rows), "",
+        ])  # fmt: skip
+        name = "scale_probe.md" if args.probe else "scale_replay.md"
+        (args.out / name).write_text(text, encoding="utf-8")
+        print(text)
+        return 0
+    if args.spatial_rows is not None:
+        import dem.nscd
+
+        dem.nscd.SPATIAL_ORDER_ROWS = args.spatial_rows
     if args.child is not None:
         run_one(args.scene, args.child, args.steps, args.wall_limit, args.out)
         return 0
@@ -187,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
         command = [sys.executable, __file__, "--child", str(count), "--scene", args.scene,
                    "--steps", str(args.steps), "--wall-limit", str(args.wall_limit),
                    "--out", str(args.out)]  # fmt: skip
+        if args.spatial_rows is not None:
+            command += ["--spatial-rows", str(args.spatial_rows)]
         subprocess.run(command, check=True)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         record = json.loads((args.out / f"scale_{args.scene}_{count}.json").read_text("utf-8"))

@@ -79,14 +79,25 @@ MAX_DETECTION_ROUNDS = 3
 SKIN_MARGIN = 2.0
 #: Orders the sweeps may visit the contacts in (NscdParameters.sweep_order).
 SWEEP_ORDERS = ("table", "upward", "downward")
+#: Warm starts of the sweeps (NscdParameters.warm_start).
+WARM_STARTS = ("previous", "extrapolated")
+#: Solves of at least this many contacts sweep them in the Morton order of their contact
+#: points (:func:`spatial_rows`) instead of the table's (kind, candidate, antagonist)
+#: order, and (serial sweeps) over copies of the body arrays stored in the order the sweep
+#: first touches them (:func:`_relabelled_sweeps`). Below it, the table's order, bitwise
+#: the sweeps of before (the flagship: about 2000 contacts).
+SPATIAL_ORDER_ROWS = 10_000
 
 __all__ = [
+    "SPATIAL_ORDER_ROWS",
     "SWEEP_ORDERS",
+    "WARM_STARTS",
     "NscdParameters",
     "StepReport",
     "contact_friction",
     "nscd_step",
     "punch_drive_velocity",
+    "spatial_rows",
 ]
 
 
@@ -115,6 +126,9 @@ class NscdParameters:
     parallel : sweep the contacts by colours in parallel (no two contacts of a colour
         share a body; dem/_kernels/gauss_seidel.py): a Gauss–Seidel sweep in colour-major
         order, bitwise the same on any number of threads
+    warm_start : one of :data:`WARM_STARTS`: "previous" (each contact starts from the last
+        step's impulse) or "extrapolated" (from proj_K(2 r_{n−1} − r_{n−2}) where the
+        contact was loaded at both previous steps; dem._kernels.nscd.extrapolate_impulses)
     """
 
     dt: float
@@ -128,6 +142,7 @@ class NscdParameters:
     symmetric: bool = False
     relaxation: float = 1.0
     parallel: bool = False
+    warm_start: str = "previous"
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
@@ -145,6 +160,10 @@ class NscdParameters:
         if self.sweep_order not in SWEEP_ORDERS:
             raise InputError(
                 "mechanics.sweep_order", self.sweep_order, f"must be one of {list(SWEEP_ORDERS)}"
+            )
+        if self.warm_start not in WARM_STARTS:
+            raise InputError(
+                "mechanics.warm_start", self.warm_start, f"must be one of {list(WARM_STARTS)}"
             )
         if not 0.0 < self.relaxation < 2.0:
             raise InputError("mechanics.relaxation", self.relaxation, "must be in (0, 2)")
@@ -296,6 +315,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     impulse, solved, frame = solution.impulse, solution.solved, solution.frame
     n_all = table.count
 
+    table.impulse_before[:] = table.impulse  # r_{n−1}, carried: the next step's r_{n−2}
     table.impulse[:] = impulse
     table.status[:] = solution.status
 
@@ -406,7 +426,14 @@ def _solve(
     # Open gaps may close exactly; overlaps are undone at a fraction β of their depth a step.
     gap_shift = np.where(table.gap >= 0.0, table.gap, params.overlap_correction * table.gap) / dt
     shift = np.where(newton > 0.0, -newton, gap_shift)
-    impulse = np.where(table.gap[:, None] <= params.alert_distance, table.impulse, 0.0)
+    start = table.impulse
+    if params.warm_start == "extrapolated":
+        start = np.empty_like(table.impulse)
+        kernels.extrapolate_impulses(
+            np.ascontiguousarray(table.impulse), np.ascontiguousarray(table.impulse_before),
+            friction, start,
+        )  # fmt: skip
+    impulse = np.where(table.gap[:, None] <= params.alert_distance, start, 0.0)
     status = np.zeros(n_all, dtype=np.int64)
     solved = (table.gap <= params.alert_distance) | (
         table.gap + dt * free_u_n <= params.alert_distance
@@ -416,7 +443,7 @@ def _solve(
     # solved velocities close, and the sweeps resume (rarely more than one round).
     iterations, residual, rounds, pending = 0, 0.0, 0, False
     sweep_time = sweep_cpu_time = 0.0
-    rows = np.flatnonzero(solved)
+    rows = spatial_rows(np.flatnonzero(solved), table.kind, table.point)
     warm = rows
     end_u_n = np.empty(n_all)
     while rows.size:
@@ -450,7 +477,7 @@ def _solve(
         if not pending or rounds >= MAX_ACTIVE_SET_ROUNDS or iterations >= budget:
             break
         solved |= reached
-        rows = np.flatnonzero(solved)
+        rows = spatial_rows(np.flatnonzero(solved), table.kind, table.point)
         warm = np.zeros(0, dtype=np.int64)  # impulses already in the velocities; new rows at 0
         impulse[reached] = 0.0
 
@@ -506,6 +533,8 @@ def _sweeps(
     # (dem/_kernels/gauss_seidel.py: the default's loop, about 20 % cheaper a contact).
     relaxation = None if params.relaxation == 1.0 else params.relaxation
     if not params.parallel:
+        if rows.size >= SPATIAL_ORDER_ROWS:
+            return _relabelled_sweeps(common, order, params, relaxation, budget)
         return gauss_seidel.sweep_until_change(
             *common, order, params.symmetric, relaxation, params.tolerance, budget
         )
@@ -513,6 +542,50 @@ def _sweeps(
         scene, arguments, common, order, punch_inv_mass > 0.0, params.symmetric, relaxation,
         params.tolerance, budget,
     )  # fmt: skip
+
+
+def spatial_rows(rows: np.ndarray, kind: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """The solved ``rows`` (ascending table rows) in the order the sweeps visit them: the
+    table's own below ``SPATIAL_ORDER_ROWS``, else by kind, then by the Morton code of their
+    contact points ``point[rows]`` (ties in table order;
+    :func:`dem._kernels.nscd.spatial_order`)."""
+    if rows.size < SPATIAL_ORDER_ROWS:
+        return rows
+    order = np.empty(rows.size, dtype=np.int64)
+    kernels.spatial_order(kind[rows], np.ascontiguousarray(point[rows]), order)
+    return rows[order]
+
+
+def _relabelled_sweeps(
+    common: tuple, order: np.ndarray | None, params: NscdParameters, relaxation, budget: int
+) -> tuple[int, float]:
+    """The serial sweeps over copies of the body arrays stored in the order the sweep first
+    touches the bodies (:func:`dem._kernels.nscd.first_touch_labels`), so that a body's
+    first touch in a sweep is the next entry of every body array, not a cache miss; the
+    velocities and spins are copied back after. The same arithmetic on the same values in
+    the same order: bitwise the same result as the sweeps on the bodies in place."""
+    kind, candidate, antagonist = common[0], common[1], common[2]
+    radius, inv_mass, inv_inertia = common[8], common[9], common[10]
+    velocity, spin = common[12], common[13]
+    visit = (kind, candidate, antagonist) if order is None else (
+        kind[order], candidate[order], antagonist[order]
+    )  # fmt: skip
+    labels = np.empty(radius.size, dtype=np.int64)
+    new_label = np.empty(radius.size, dtype=np.int64)
+    touched = kernels.first_touch_labels(*visit, labels, new_label)
+    labels = labels[:touched]
+    spheres = kind == SPHERE_SPHERE
+    local_antagonist = np.where(spheres, new_label[antagonist], antagonist)
+    local_velocity = velocity[labels]
+    local_spin = spin[labels]
+    sweeps, residual = gauss_seidel.sweep_until_change(
+        kind, new_label[candidate], local_antagonist, *common[3:8], radius[labels],
+        inv_mass[labels], inv_inertia[labels], common[11], local_velocity, local_spin,
+        *common[14:], order, params.symmetric, relaxation, params.tolerance, budget,
+    )  # fmt: skip
+    velocity[labels] = local_velocity
+    spin[labels] = local_spin
+    return sweeps, residual
 
 
 def _sweep_order(name: str, point: np.ndarray, gravity: np.ndarray) -> np.ndarray | None:

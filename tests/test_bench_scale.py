@@ -58,3 +58,32 @@ def test_a_small_deposition_records_its_steps(tmp_path):
     # The kernel's time is part of each step's, so its share is within [0, 1].
     assert 0.0 <= saved["sweep kernel share of step CPU"] <= 1.0 + 1e-9
     assert saved["peak RSS [MB]"] > saved["rss after import [MB]"] * 0.5
+
+
+def test_the_probe_scenes_number_their_lattice_as_the_deposition_and_shuffle_it():
+    import bench_scale
+
+    wide = bench_scale.probe_scene("wide", 11 * 36, shuffle=False)
+    position = wide.bodies.position
+    assert position.shape == (11 * 36, 3)
+    # x fastest, then y, then the layers along z (loose_packing's numbering).
+    assert position[1, 0] > position[0, 0] and position[1, 2] == position[0, 2]
+    assert np.all(np.diff(position[:, 2]) >= 0.0)
+    assert np.unique(position[:, 2]).size == bench_scale.PROBE_LAYERS
+    # Lattice neighbours overlap (every contact loaded): spacing below the diameter.
+    spacing = position[1, 0] - position[0, 0]
+    assert spacing < 2.0 * wide.bodies.radius[0]
+    shuffled = bench_scale.probe_scene("wide", 11 * 36, shuffle=True).bodies.position
+    assert not np.array_equal(shuffled, position)
+    assert np.array_equal(np.unique(shuffled, axis=0), np.unique(position, axis=0))
+
+
+def test_the_probe_times_both_orders_on_the_same_contacts():
+    import bench_scale
+
+    rows = bench_scale.probe([216], repeats=1)
+    assert len(rows) == 3 * 2  # cube, wide, wide shuffled; table and Morton rows
+    for first, second in zip(rows[::2], rows[1::2], strict=True):
+        assert first["rows"] == "table" and second["rows"].startswith("Morton")
+        assert first["solved"] == second["solved"] > 216  # both solve the same table
+        assert first["ns CPU/contact-sweep (median)"] > 0.0

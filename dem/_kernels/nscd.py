@@ -30,9 +30,16 @@ from dem._kernels.codes import (
     STATUS_SLIP,
     STATUS_STICK,
 )
-from dem._kernels.coulomb import bipotential_local_iteration
+from dem._kernels.coulomb import bipotential_local_iteration, project_coulomb
 
-__all__ = ["apply_impulses", "build_frames", "relative_normal_velocity"]
+__all__ = [
+    "apply_impulses",
+    "build_frames",
+    "extrapolate_impulses",
+    "first_touch_labels",
+    "relative_normal_velocity",
+    "spatial_order",
+]
 
 
 #: Local iterations allowed for a non-diagonal (force-driven punch) block, and their tolerance.
@@ -344,3 +351,159 @@ def _status_of(r: np.ndarray, mu: float) -> int:
         norm_t += r[k] * r[k]
     norm_t = math.sqrt(norm_t)
     return STATUS_SLIP if norm_t >= mu * r[0] * (1.0 - 1e-12) else STATUS_STICK
+
+
+#: Bits a pass of the radix sort: 2048 buckets, whose write cursors stay in the L1 cache
+#: (16-bit digits took 30 ms for 3·10⁵ contacts, 11-bit digits XX ms).
+_RADIX_BITS = 11
+
+
+@njit(**JIT)
+def _spread_bits(value: int, dim: int) -> int:
+    """The low 20 (3D) or 30 (2D) bits of ``value`` spread ``dim`` apart (bit b moves to
+    bit dim·b): the interleaving step of a Morton code (the usual mask-and-shift steps)."""
+    x = value
+    if dim == 3:
+        x &= 0xFFFFF
+        x = (x | (x << 32)) & 0x001F00000000FFFF
+        x = (x | (x << 16)) & 0x001F0000FF0000FF
+        x = (x | (x << 8)) & 0x100F00F00F00F00F
+        x = (x | (x << 4)) & 0x10C30C30C30C30C3
+        x = (x | (x << 2)) & 0x1249249249249249
+        return x
+    x &= 0x3FFFFFFF
+    x = (x | (x << 16)) & 0x0000FFFF0000FFFF
+    x = (x | (x << 8)) & 0x00FF00FF00FF00FF
+    x = (x | (x << 4)) & 0x0F0F0F0F0F0F0F0F
+    x = (x | (x << 2)) & 0x3333333333333333
+    x = (x | (x << 1)) & 0x5555555555555555
+    return x
+
+
+@njit(**JIT)
+def spatial_order(kind: np.ndarray, point: np.ndarray, order: np.ndarray) -> None:
+    """The contacts sorted by kind, then by the Morton (Z-order) code of their points.
+
+    Morton codes on a grid of 2^20 (3D) or 2^30 (2D) steps along the longest side of the
+    points' bounding box: points near each other in space get codes near each other, in
+    every direction at once. The sort is a stable LSD radix sort of the 62-bit keys
+    (kind above the code), 11 bits a pass: O(n), and contacts with equal keys keep their
+    given order, so the result is the same on every machine.
+
+    Parameters
+    ----------
+    kind : (n,) int64, 0 … 3
+    point : (n, d) contact points [m]
+    order : (n,) int64 out, the permutation: ``order[k]`` is the k-th contact in this order
+    """
+    n = point.shape[0]
+    dim = point.shape[1]
+    if n == 0:
+        return
+    low = np.empty(dim)
+    span = 0.0
+    for a in range(dim):
+        lo = point[0, a]
+        hi = point[0, a]
+        for r in range(n):
+            lo = min(lo, point[r, a])
+            hi = max(hi, point[r, a])
+        low[a] = lo
+        span = max(span, hi - lo)
+    steps = (1 << (20 if dim == 3 else 30)) - 1
+    scale = steps / span if span > 0.0 else 0.0
+    key = np.empty(n, dtype=np.int64)
+    for r in range(n):
+        code = kind[r] << 60
+        for a in range(dim):
+            cell = int((point[r, a] - low[a]) * scale)
+            cell = min(max(cell, 0), steps)
+            code |= _spread_bits(cell, dim) << a
+        key[r] = code
+    index = np.empty(n, dtype=np.int64)
+    for r in range(n):
+        index[r] = r
+    # The keys travel with the indices, so that every pass reads both in sequence.
+    next_key = np.empty(n, dtype=np.int64)
+    next_index = np.empty(n, dtype=np.int64)
+    counts = np.empty(1 << _RADIX_BITS, dtype=np.int64)
+    mask = (1 << _RADIX_BITS) - 1
+    for shift in range(0, 63, _RADIX_BITS):
+        counts[:] = 0
+        for r in range(n):
+            counts[(key[r] >> shift) & mask] += 1
+        if counts[(key[0] >> shift) & mask] == n:
+            continue  # one digit for all: this pass would not move anything
+        total = 0
+        for d in range(1 << _RADIX_BITS):
+            count = counts[d]
+            counts[d] = total
+            total += count
+        for r in range(n):
+            digit = (key[r] >> shift) & mask
+            slot = counts[digit]
+            next_key[slot] = key[r]
+            next_index[slot] = index[r]
+            counts[digit] = slot + 1
+        key, next_key = next_key, key
+        index, next_index = next_index, index
+    order[:] = index
+
+
+@njit(**JIT)
+def first_touch_labels(
+    kind: np.ndarray, candidate: np.ndarray, antagonist: np.ndarray, labels: np.ndarray,
+    new_label: np.ndarray,
+) -> int:  # fmt: skip
+    """The particles the contacts touch, in the order a sweep over them first touches them.
+
+    Parameters
+    ----------
+    kind, candidate, antagonist : (n,) int64, the contacts in their sweep order
+    labels : (N,) int64 out: ``labels[:m]`` the particles touched, first touched first
+    new_label : (N,) int64 out: the position of each particle in ``labels`` (−1 untouched)
+
+    Returns m, the number of particles touched.
+    """
+    new_label[:] = -1
+    count = 0
+    for alpha in range(kind.shape[0]):
+        i = candidate[alpha]
+        if new_label[i] < 0:
+            new_label[i] = count
+            labels[count] = i
+            count += 1
+        if kind[alpha] == SPHERE_SPHERE:
+            j = antagonist[alpha]
+            if new_label[j] < 0:
+                new_label[j] = count
+                labels[count] = j
+                count += 1
+    return count
+
+
+@njit(**JIT)
+def extrapolate_impulses(
+    impulse: np.ndarray, before: np.ndarray, friction: np.ndarray, out: np.ndarray
+) -> None:
+    """The extrapolated warm start r⁰ = proj_K(2 r_{n−1} − r_{n−2}) of each contact loaded
+    at both previous steps (r_n > 0 in ``impulse`` and ``before``), projected on its
+    Coulomb cone K (friction μ); any other contact keeps r_{n−1}.
+
+    Parameters
+    ----------
+    impulse : (n, d) r_{n−1}, the last step's local impulses [N·s]
+    before : (n, d) r_{n−2}, the step's before [N·s]
+    friction : (n,) μ
+    out : (n, d) out, the warm start [N·s]
+    """
+    dim = impulse.shape[1]
+    tau = np.empty(dim)
+    for alpha in range(impulse.shape[0]):
+        if impulse[alpha, 0] <= 0.0 or before[alpha, 0] <= 0.0:
+            for a in range(dim):
+                out[alpha, a] = impulse[alpha, a]
+            continue
+        for a in range(dim):
+            tau[a] = 2.0 * impulse[alpha, a] - before[alpha, a]
+        project_coulomb(tau, friction[alpha], out[alpha])
