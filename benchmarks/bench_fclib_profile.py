@@ -2,10 +2,19 @@
 
     python benchmarks/bench_fclib_profile.py [--size tiny|quick|full] [--out DIR]
                                              [--repeats R] [--no-siconos] [--no-append]
+                                             [--variants V ...] [--tolerances T ...]
 
 Every problem of ``tests/data/fclib`` is solved from r = 0 to 1e-4 and to 1e-8 (the
 Siconos 4.4 relative natural-map error, :mod:`dem.nsgs`) by each solver, at most
-``cap`` sweeps (full 10⁴, quick 10³); the wall time is the median over repeats. Solvers:
+``cap`` sweeps (full 10⁴, quick 10³); the wall and the CPU time are medians over repeats
+(full size 5, quick 3). **The default solve and Siconos's are interleaved**, problem by problem and
+repeat by repeat (workbench then Siconos, then Siconos then workbench, …; Siconos's
+runner kept running as a server, ``siconos_fclib_runner.py --serve``), with the same
+tolerance, cap and error definition (Siconos's solution re-measured here), so that a load
+that moves during the run falls on both alike; ``uptime`` before and after and the load
+average at each problem are recorded. The other variants run after the pair, on their own
+(they are timed against each other, not against Siconos; a solve over ``LONG`` s is timed
+once). Both processes run with one BLAS thread. Solvers:
 
 * ``default`` — :func:`dem.nsgs.solve` as it is (ω = 1, exact local solves where a closed
   form exists, predictor–corrector with ρ = 1/λ_max otherwise, contacts in file order);
@@ -26,26 +35,34 @@ not offer them as options); ``iterated local`` is the same law solved the slow w
 
 Performance profile (Dolan and Moré 2002, https://doi.org/10.1007/s101070100263): for
 each tolerance, ρ_s(τ) = fraction of problems solver s solves within τ × the best time of
-any solver on that problem (unsolved: never). Writes ``DIR/fclib_profile.{csv,md,png}``.
+any solver on that problem (unsolved: never). Writes ``DIR/fclib_profile.{csv,md,png,json}``
+(the JSON: every row with every repeat's times, and the two ``uptime`` lines).
 """
 
 from __future__ import annotations
 
-import argparse
-import csv
-import json
 import os
-import shutil
-import statistics
-import subprocess
-import sys
-import tempfile
-import time
-from contextlib import contextmanager
-from pathlib import Path
 
-import numpy as np
-import scipy.sparse as sp
+# Both solvers are sequential; OpenBLAS's threads (numpy's norms and the set-up's linear
+# algebra) spin on the other core for a while after a call and were counted in the
+# workbench's CPU time (CPU > wall on the 7002-contact problem): one thread, as Siconos's.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import json  # noqa: E402
+import shutil  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -288,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     global TOLERANCES
     TOLERANCES = tuple(args.tolerances or TOLERANCES)
     cap = CAPS[args.size]
-    repeats = args.repeats or (1 if args.size == "tiny" else 5)
+    repeats = args.repeats or {"tiny": 1, "quick": 3, "full": 5}[args.size]
     variants = list(VARIANTS) if args.size == "full" else list(QUICK_VARIANTS)
     paths = sorted(DATA.glob("*.hdf5"), key=lambda p: (p.name.startswith("fc2d"), p.name.lower()))
     if args.size == "tiny":
