@@ -7,9 +7,11 @@ For every problem in ``tests/data/fclib`` it solves from r = 0 to a relative err
 (default 10⁵), with plain NSGS (ω = 1), and reports the sweeps, the error reached, the
 wall time (median over ``R`` repeats, default 3; the sweeps and errors are deterministic
 and checked equal across repeats) and the cost per contact per sweep, with the error
-checked every sweep (as solved) and every 10 sweeps (the same run of sweeps, to show what
-the check costs). Every problem is also solved to 1e-4 with relaxation ω = 0.9 and 1.2,
-and the two problems plain NSGS does not reliably bring to 1e-4 (``OneObject-i100000-499``,
+checked every sweep (as solved: the check fused into the sweep, W walked in d×d blocks)
+and every 10 sweeps (separate checks, W walked in CSR: :func:`dem.nsgs.solve`'s
+``check_every``; the two differ in the layout as well as in the check since 17 December).
+Every problem is also solved to 1e-4 with relaxation ω = 0.9 and 1.2, and the two
+problems plain NSGS does not reliably bring to 1e-4 (``OneObject-i100000-499``,
 ``RockPile_tob1``, as Siconos 4.4's NSGS) to 1e-8 with ω = 0.9 too.
 
 Compile time is measured apart, in child processes with an empty numba cache (cold
@@ -118,9 +120,10 @@ def markdown(
         f"r = 0, error = the Siconos 4.4 relative natural-map residual, at most {max_iter} "
         "sweeps; ✗ marks a run stopped by that cap (the error shown is then the last one). "
         f"Cost per contact per sweep: (wall time − setup)/(sweeps · nc) of a solve to 1e-8 "
-        f"capped at {COST_SWEEPS} sweeps, with the error checked every sweep (as solved) and "
-        "every 10 sweeps; setup = a call of `solve` with no sweep (validation, diagonal "
-        "blocks, their eigenvalues and inverses, the error of r = 0).",
+        f"capped at {COST_SWEEPS} sweeps, with the error checked every sweep (as solved: fused, "
+        "W in d×d blocks) and every 10 sweeps (separate checks, W in CSR); setup = a call of "
+        "`solve` with no sweep (validation, diagonal blocks, their eigenvalues and inverses, "
+        "the error of r = 0).",
         "",
         f"Compile (first solves, empty numba cache): {compile_cold:.2f} s; loading the same "
         f"kernels from the cache: {compile_warm:.2f} s.",
