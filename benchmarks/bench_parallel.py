@@ -1,4 +1,4 @@
-"""Both cores: the coloured parallel sweep and the parallel detection at 1 and 2 threads.
+"""Both cores: the parallel sweeps (slabs, colours) and the parallel detection at 1 and 2 threads.
 
     python benchmarks/bench_parallel.py [--sizes N ...] [--repeats R] [--out DIR] [--record]
 
@@ -6,8 +6,11 @@ On bench_scaling's dense 3D packing (nearly equal spheres, most neighbours withi
 alert distance) of N = 10³ … 10⁵ particles:
 
 * **sweep**: one NSCD step with exactly 50 sweeps (tolerance 0), detection included, as
-  (a) the serial sweep in table order (today's default), (b) the coloured sweep on one
-  thread, (c) the coloured sweep on two threads; per contact per sweep [ns];
+  (a) the serial sweep in table order (today's default), (b) the slab sweep
+  (``dem.parallel_sweep``, the parallel default) on one and on two threads, (c) the
+  coloured sweep (the greedy colouring, kept to be measured against) on one and two
+  threads; besides the step, its time in the sweep kernel (``StepReport.sweep_time``,
+  the slab sweep's partition and gathers included) and per contact per sweep [ns];
 * **rebuild**: a forced rebuild of the candidate table on one and on two threads (the
   detector's own rule runs rebuilds under ``SERIAL_REBUILD_PARTICLES`` on one thread; it
   is lifted here to measure both);
@@ -25,6 +28,7 @@ import sys
 import time
 from dataclasses import replace
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 
 import numba
@@ -38,21 +42,32 @@ from bench_scaling import ALERT, SKIN, dense_scene  # noqa: E402
 from common import append_results, machine, markdown_table  # noqa: E402
 
 import dem.detection  # noqa: E402
+import dem.parallel_sweep  # noqa: E402
 from dem.detection import Detector  # noqa: E402
 from dem.nscd import NscdParameters, nscd_step  # noqa: E402
 
 SWEEPS = 50
 
 
-def timed(function, repeats: int) -> tuple[float, float]:
-    """Median wall and CPU seconds of ``function()`` over ``repeats`` calls."""
-    walls, cpus = [], []
+def timed(function, repeats: int) -> tuple[float, float, list]:
+    """Median wall and CPU seconds of ``function()`` over ``repeats`` calls, and its results."""
+    walls, cpus, results = [], [], []
     for _ in range(repeats):
         wall, cpu = time.perf_counter(), time.process_time()
-        function()
+        results.append(function())
         walls.append(time.perf_counter() - wall)
         cpus.append(time.process_time() - cpu)
-    return statistics.median(walls), statistics.median(cpus)
+    return statistics.median(walls), statistics.median(cpus), results
+
+
+#: (label, NscdParameters.parallel, threads, dem.parallel_sweep.sweep's method)
+SETTINGS = (
+    ("serial, table order", False, 1, None),
+    ("slabs", True, 1, "slabs"),
+    ("slabs", True, 2, "slabs"),
+    ("coloured", True, 1, "colours"),
+    ("coloured", True, 2, "colours"),
+)
 
 
 def measure(count: int, repeats: int) -> list[dict]:
@@ -65,28 +80,39 @@ def measure(count: int, repeats: int) -> list[dict]:
     nscd_step(scene, detector, base)  # the table built, impulses warm
     solved = nscd_step(scene, detector, base).solved
     rows = []
-    settings = (("serial, table order", False, 1), ("coloured", True, 1), ("coloured", True, 2))
-    for label, parallel, threads in settings:
-        numba.set_num_threads(threads)
-        params = replace(base, parallel=parallel)
-        nscd_step(scene, detector, params)  # compiled / loaded, and the pool started
-        wall, cpu = timed(lambda p=params: nscd_step(scene, detector, p), repeats)
-        per = 1e9 / (SWEEPS * max(solved, 1))
-        rows.append({"N": count, "part": "NSCD step", "setting": label, "threads": threads,
-                     "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
-                     "wall/contact-sweep [ns]": wall * per, "contacts": solved})  # fmt: skip
+    default_sweep = dem.parallel_sweep.sweep
+    per = 1e9 / (SWEEPS * max(solved, 1))
+    try:
+        for label, parallel, threads, method in SETTINGS:
+            numba.set_num_threads(threads)
+            params = replace(base, parallel=parallel)
+            # nscd calls dem.parallel_sweep.sweep by attribute: the method is chosen here.
+            dem.parallel_sweep.sweep = partial(default_sweep, method=method or "slabs")
+            nscd_step(scene, detector, params)  # compiled / loaded, and the pool started
+            wall, cpu, reports = timed(lambda p=params: nscd_step(scene, detector, p), repeats)
+            sweep_wall = statistics.median(r.sweep_time for r in reports)
+            sweep_cpu = statistics.median(r.sweep_cpu_time for r in reports)
+            rows.append({"N": count, "part": "NSCD step", "setting": label, "threads": threads,
+                         "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
+                         "sweep wall [ms]": sweep_wall * 1e3, "sweep CPU [ms]": sweep_cpu * 1e3,
+                         "sweep wall/contact-sweep [ns]": sweep_wall * per,
+                         "contacts": solved})  # fmt: skip
+    finally:
+        dem.parallel_sweep.sweep = default_sweep
     saved = dem.detection.SERIAL_REBUILD_PARTICLES
     dem.detection.SERIAL_REBUILD_PARTICLES = 0  # measure the pool at every size
     try:
         for threads in (1, 2):
             numba.set_num_threads(threads)
             detector.rebuild(scene.bodies, scene.walls, scene.punch)
-            wall, cpu = timed(
+            wall, cpu, _ = timed(
                 lambda: detector.rebuild(scene.bodies, scene.walls, scene.punch), repeats
             )
+            nan = float("nan")
             rows.append({"N": count, "part": "rebuild", "setting": "prange", "threads": threads,
                          "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
-                         "wall/contact-sweep [ns]": float("nan"),
+                         "sweep wall [ms]": nan, "sweep CPU [ms]": nan,
+                         "sweep wall/contact-sweep [ns]": nan,
                          "contacts": detector.table.count})  # fmt: skip
     finally:
         dem.detection.SERIAL_REBUILD_PARTICLES = saved
@@ -105,13 +131,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for count in args.sizes:
             rows += measure(count, args.repeats)
-            print(markdown_table(rows[-5:]), flush=True)
+            print(markdown_table(rows[-len(SETTINGS) - 2 :]), flush=True)
     finally:
         numba.set_num_threads(threads)
     for row in rows:  # speed-up against the 1-thread row of the same part and setting
         ones = [r for r in rows if r["N"] == row["N"] and r["part"] == row["part"]
                 and r["threads"] == 1 and (r["setting"] == row["setting"])]  # fmt: skip
         row["speed-up (wall)"] = ones[0]["wall [ms]"] / row["wall [ms]"] if ones else float("nan")
+        serial = [r for r in rows if r["N"] == row["N"] and r["setting"] == SETTINGS[0][0]]
+        row["sweep vs serial (wall)"] = serial[0]["sweep wall [ms]"] / row["sweep wall [ms]"]
     with open("/proc/loadavg") as file:
         load = " ".join(file.read().split()[:3])
     header = [

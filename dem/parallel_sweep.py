@@ -2,8 +2,10 @@
 contacts are split into groups that share no movable body, and the sweep over them.
 
 :func:`sweep` is what :func:`dem.nscd._sweeps` calls when ``parallel`` is set; its kernels
-are in :mod:`dem._kernels.gauss_seidel`. Today the groups are the greedy colours of
-:func:`dem._kernels.gauss_seidel.colour_contacts`, swept colour by colour.
+are in :mod:`dem._kernels.gauss_seidel`. The contacts are split into slabs of the bed
+along its widest horizontal axis (:func:`dem._kernels.gauss_seidel.partition_slabs`):
+each sweep visits every slab's interior contacts in parallel, then the contacts across
+two neighbouring slabs, then a serial group (the force-driven punch's contacts).
 """
 
 from __future__ import annotations
@@ -13,7 +15,29 @@ import numpy as np
 from dem._kernels import gauss_seidel
 from dem.scene import Scene
 
-__all__ = ["sweep"]
+__all__ = ["MAX_SLABS", "METHODS", "MIN_SLAB_CONTACTS", "slab_axis", "sweep"]
+
+#: Slabs the bed is cut into at most: fixed (not the thread count, so the result does not
+#: depend on the threads), even (two threads take half each), and few (each slab a large
+#: chunk of work: the cost of a parallel region is paid three times a sweep).
+MAX_SLABS = 8
+#: Contacts a slab holds at least (fewer slabs otherwise): a slab's pass must dwarf the
+#: cost of starting a parallel region (3.4 µs on two threads here, against ~11 ns a
+#: contact). With one slab the sweep is the serial kernel's, in the order asked.
+MIN_SLAB_CONTACTS = 4096
+#: The partitions :func:`sweep` knows: "slabs" (the default) and "colours" (the greedy
+#: colouring swept colour by colour; kept to be measured against).
+METHODS = ("slabs", "colours")
+
+
+def slab_axis(box: np.ndarray, gravity: np.ndarray) -> int:
+    """The widest axis of ``box`` [m] across ``gravity`` [m/s²] (any axis without gravity)."""
+    box = np.asarray(box, dtype=np.float64)
+    gravity = np.asarray(gravity, dtype=np.float64)
+    width = box.copy()
+    if np.any(gravity != 0.0):
+        width[int(np.argmax(np.abs(gravity)))] = -np.inf
+    return int(np.argmax(width))
 
 
 def sweep(
@@ -26,24 +50,65 @@ def sweep(
     relaxation: float | None,
     tolerance: float,
     budget: int,
+    method: str = "slabs",
 ) -> tuple[int, float]:
     """Gauss–Seidel over the solved contacts in parallel groups; returns (sweeps, relative
     change of the last one), as :func:`dem._kernels.gauss_seidel.sweep_until_change`.
 
     ``arguments`` is (kind, candidate, antagonist, frame) of the solved rows, ``common``
-    the serial kernel's arguments up to ``status`` (see :func:`dem.nscd._sweeps`);
-    ``order`` the sweep order asked (None: the rows' own); ``punch_is_body`` whether the
-    punch is moved by its contacts (a force-driven punch).
+    the serial kernel's arguments up to ``status`` (see :func:`dem.nscd._sweeps`), whose
+    ``impulse`` and ``status`` receive the result; ``order`` the sweep order asked (None:
+    the rows' own), kept within each group; ``punch_is_body`` whether the punch is moved
+    by its contacts (a force-driven punch); ``method`` one of :data:`METHODS`.
     """
     kind, candidate, antagonist = arguments[0], arguments[1], arguments[2]
+    asked = order
     if order is None:
         order = np.arange(kind.shape[0], dtype=np.int64)
-    coloured = np.empty_like(order)
-    colour_start = np.zeros(gauss_seidel.MAX_COLOURS + 2, dtype=np.int64)
-    n_colours = gauss_seidel.colour_contacts(
-        kind, candidate, antagonist, order, scene.bodies.count, punch_is_body, coloured,
-        colour_start,
+    if method == "colours":
+        coloured = np.empty_like(order)
+        colour_start = np.zeros(gauss_seidel.MAX_COLOURS + 2, dtype=np.int64)
+        n_colours = gauss_seidel.colour_contacts(
+            kind, candidate, antagonist, order, scene.bodies.count, punch_is_body, coloured,
+            colour_start,
+        )  # fmt: skip
+        return gauss_seidel.sweep_coloured_until_change(
+            *common, coloured, colour_start, n_colours, symmetric, relaxation, tolerance, budget,
+        )  # fmt: skip
+    if method != "slabs":
+        raise ValueError(f"method {method!r}: expected one of {METHODS}")
+    grouped = np.empty_like(order)
+    task_start = np.zeros(2 * MAX_SLABS + 1, dtype=np.int64)
+    phase_start = np.zeros(gauss_seidel.PHASES + 1, dtype=np.int64)
+    position = scene.bodies.position
+    renumber = np.empty(position.shape[0], dtype=np.int64)
+    tasks = gauss_seidel.partition_slabs(
+        kind, candidate, antagonist, order, position, slab_axis(scene.box, scene.gravity),
+        punch_is_body, MAX_SLABS, MIN_SLAB_CONTACTS, grouped, task_start, phase_start,
+        renumber,
     )  # fmt: skip
-    return gauss_seidel.sweep_coloured_until_change(
-        *common, coloured, colour_start, n_colours, symmetric, relaxation, tolerance, budget,
+    if tasks == 2 and task_start[2] == task_start[1]:  # one slab, no serial group
+        return gauss_seidel.sweep_until_change(
+            *common, asked, symmetric, relaxation, tolerance, budget
+        )  # fmt: skip
+    # The rows in task order, so that every task is a contiguous loop (the serial kernel's
+    # fast path), and the particles in slab order; what the sweep changes is put back in
+    # the callers' order after.
+    (_, _, _, frame, w_n, w_t, shift, friction, radius, inv_mass, inv_inertia,
+     punch_inv_mass, velocity, spin, punch_velocity, impulse, status) = common  # fmt: skip
+    (g_kind, g_candidate, g_antagonist, g_frame, g_w_n, g_w_t, g_shift, g_friction, g_radius,
+     g_inv_mass, g_inv_inertia, g_velocity, g_spin, g_impulse, g_status) = gauss_seidel.gather_slabs(
+        grouped, renumber, kind, candidate, antagonist, frame, w_n, w_t, shift, friction,
+        radius, inv_mass, inv_inertia, velocity, spin, impulse, status,
     )  # fmt: skip
+    result = gauss_seidel.sweep_slabs_until_change(
+        g_kind, g_candidate, g_antagonist, g_frame, g_w_n, g_w_t, g_shift, g_friction,
+        g_radius, g_inv_mass, g_inv_inertia, punch_inv_mass, g_velocity, g_spin,
+        punch_velocity, g_impulse, g_status, task_start, phase_start, symmetric, relaxation,
+        tolerance, budget,
+    )  # fmt: skip
+    gauss_seidel.scatter_slabs(
+        grouped, renumber, g_velocity, g_spin, g_impulse, g_status, velocity, spin, impulse,
+        status,
+    )  # fmt: skip
+    return result
