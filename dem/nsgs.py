@@ -128,7 +128,6 @@ class PreparedProblem(NamedTuple):
     local_kind: np.ndarray
     rho: np.ndarray
     norm_q: float
-    u: np.ndarray
     work: np.ndarray
     block_indptr: np.ndarray
     block_indices: np.ndarray
@@ -155,8 +154,8 @@ def prepare(problem: Problem) -> PreparedProblem:
     bsr.sort_indices()
     return PreparedProblem(
         str(getattr(problem, "name", "")), dim, indptr, indices, data, q, mu, blocks,
-        inverse_blocks, local_kind, rho, float(np.linalg.norm(q)), np.empty(q.shape[0]),
-        np.empty(dim), bsr.indptr.astype(np.int64), bsr.indices.astype(np.int64),
+        inverse_blocks, local_kind, rho, float(np.linalg.norm(q)), np.empty(dim),
+        bsr.indptr.astype(np.int64), bsr.indices.astype(np.int64),
         np.ascontiguousarray(bsr.data, dtype=np.float64).reshape(-1), np.empty(q.shape[0]),
     )  # fmt: skip
 
@@ -178,8 +177,8 @@ def solve(
     problem : Problem or PreparedProblem
         d, W (d·nc × d·nc, sparse or dense), q (d·nc,), μ (nc,). Every diagonal block
         W_αα must have a positive definite symmetric part. A :func:`prepare`-d problem
-        is not validated nor set up again (its buffers are reused: the returned ``u``
-        is then a copy).
+        is not validated nor set up again (its scratch buffers are reused; the returned
+        ``r`` and ``u`` are new arrays).
     tol : float
         Stop when the relative error (module docstring, as Siconos 4.4) is ≤ ``tol``.
     max_iter : int
@@ -216,15 +215,21 @@ def solve(
         positive definite, or out-of-range options.
     """
     prepared = problem if isinstance(problem, PreparedProblem) else prepare(problem)
-    dim, q, mu = prepared.dim, prepared.q, prepared.mu
-    indptr, indices, data = prepared.indptr, prepared.indices, prepared.data
+    (_, dim, indptr, indices, data, q, mu, blocks, inverse_blocks, local_kind, rho, norm_q,
+     work, block_indptr, block_indices, block_data, r_old) = prepared  # fmt: skip
     m = q.shape[0]
-    tol = _positive_finite("tol", tol)
-    max_iter = _integer("max_iter", max_iter, 0)
-    check_every = _integer("check_every", check_every, 1)
-    local_max_iter = _integer("local_max_iter", local_max_iter, 1)
+    # The option checks written out (a small solve is a few tens of µs: every call counts).
+    if not (type(tol) is float and 0.0 < tol < math.inf):
+        tol = _positive_finite("tol", tol)
+    if not (type(max_iter) is int and max_iter >= 0):
+        max_iter = _integer("max_iter", max_iter, 0)
+    if not (type(check_every) is int and check_every >= 1):
+        check_every = _integer("check_every", check_every, 1)
+    if not (type(local_max_iter) is int and local_max_iter >= 1):
+        local_max_iter = _integer("local_max_iter", local_max_iter, 1)
     if not (isinstance(omega, _REALS) and 0.0 < omega < 2.0):
         raise InputError("omega", omega, "must be in (0, 2)")
+    u = np.empty(m)  # returned: a fresh array, not a buffer of the prepared problem
     if r0 is None:
         r = np.zeros(m)
     else:
@@ -232,9 +237,6 @@ def solve(
         if r.shape != (m,) or not np.all(np.isfinite(r)):
             raise InputError("r0", np.shape(r0), f"must be {m} finite values")
 
-    blocks, inverse_blocks = prepared.blocks, prepared.inverse_blocks
-    local_kind, rho, norm_q = prepared.local_kind, prepared.rho, prepared.norm_q
-    u, work = prepared.u, prepared.work
     omega = float(omega)
     chunk = max(1, _CHUNK_VISITS // (data.shape[0] + m))
     if check_every == 1:
@@ -243,8 +245,8 @@ def solve(
         sweeps, error = 0, -1.0
         while sweeps == 0 and error < 0.0 or error > tol and sweeps < max_iter:
             taken, error, _capped = kernels.sweep_blocks_until_natural_map(
-                prepared.block_indptr, prepared.block_indices, prepared.block_data, q, mu,
-                dim, blocks, inverse_blocks, local_kind, rho, r, u, prepared.r_old, tol,
+                block_indptr, block_indices, block_data, q, mu,
+                dim, blocks, inverse_blocks, local_kind, rho, r, u, r_old, tol,
                 min(chunk, max_iter - sweeps), norm_q, omega, _LOCAL_TOLERANCE,
                 local_max_iter, error,
             )  # fmt: skip
@@ -263,8 +265,6 @@ def solve(
                 _LOCAL_TOLERANCE, local_max_iter, error,
             )  # fmt: skip
             sweeps += taken
-    if prepared is problem:
-        u = u.copy()  # the buffer stays with the prepared problem
     return Solution(r=r, u=u, iterations=sweeps, error=float(error), converged=bool(error <= tol))
 
 
