@@ -10,17 +10,29 @@ two neighbouring slabs, then a serial group (the force-driven punch's contacts).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from dem._kernels import gauss_seidel
 from dem.scene import Scene
 
-__all__ = ["MAX_SLABS", "METHODS", "MIN_SLAB_CONTACTS", "slab_axis", "sweep"]
+__all__ = [
+    "MAX_SLABS",
+    "METHODS",
+    "MIN_SLAB_CONTACTS",
+    "Partition",
+    "partition",
+    "slab_axis",
+    "sweep",
+]
 
 #: Slabs the bed is cut into at most: fixed (not the thread count, so the result does not
 #: depend on the threads), even (two threads take half each), and few (each slab a large
-#: chunk of work: the cost of a parallel region is paid three times a sweep).
-MAX_SLABS = 8
+#: chunk of work; more slabs, more interface contacts swept apart from their slab). On
+#: the 10⁵ dense packing 4 beat 2 and 8 on one and on two threads (50 sweeps, medians of
+#: 7, 17 December 2026: 273, 320, 281 ms on one thread, 148, 208, 165 ms on two).
+MAX_SLABS = 4
 #: Contacts a slab holds at least (fewer slabs otherwise): a slab's pass must dwarf the
 #: cost of starting a parallel region (3.4 µs on two threads here, against ~11 ns a
 #: contact). With one slab the sweep is the serial kernel's, in the order asked.
@@ -38,6 +50,47 @@ def slab_axis(box: np.ndarray, gravity: np.ndarray) -> int:
     if np.any(gravity != 0.0):
         width[int(np.argmax(np.abs(gravity)))] = -np.inf
     return int(np.argmax(width))
+
+
+class Partition(NamedTuple):
+    """The contacts of a solve split into slab tasks (:func:`partition`; the arrays of
+    :func:`dem._kernels.gauss_seidel.partition_slabs`)."""
+
+    slabs: int  #: S, the number of slabs
+    axis: int  #: the axis the slabs are cut along
+    grouped: np.ndarray  #: (n,) the contacts task by task
+    task_start: np.ndarray  #: (2S + 1,) where each task starts in ``grouped``
+    phase_start: np.ndarray  #: (PHASES + 1,) the first task of each phase
+    slab: np.ndarray  #: (N,) each particle's slab
+    renumber: np.ndarray  #: (N,) each particle's index in slab order
+
+
+def partition(
+    scene: Scene,
+    kind: np.ndarray,
+    candidate: np.ndarray,
+    antagonist: np.ndarray,
+    order: np.ndarray,
+    punch_is_body: bool,
+) -> Partition:
+    """The slab partition of the contacts (kind, candidate, antagonist) visited in ``order``
+    (a permutation of their rows) at the particles' current positions [m], along
+    :func:`slab_axis`, with at most :data:`MAX_SLABS` slabs of :data:`MIN_SLAB_CONTACTS`
+    contacts each; ``punch_is_body``: the punch is moved by its contacts (force-driven)."""
+    position = scene.bodies.position
+    axis = slab_axis(scene.box, scene.gravity)
+    grouped = np.empty_like(order)
+    task_start = np.zeros(2 * MAX_SLABS + 1, dtype=np.int64)
+    phase_start = np.zeros(gauss_seidel.PHASES + 1, dtype=np.int64)
+    slab = np.empty(position.shape[0], dtype=np.int64)
+    renumber = np.empty(position.shape[0], dtype=np.int64)
+    tasks = gauss_seidel.partition_slabs(
+        kind, candidate, antagonist, order, position, axis, punch_is_body, MAX_SLABS,
+        MIN_SLAB_CONTACTS, grouped, task_start, phase_start, slab, renumber,
+    )  # fmt: skip
+    return Partition(
+        tasks // 2, axis, grouped, task_start[: tasks + 1], phase_start, slab, renumber
+    )
 
 
 def sweep(
@@ -77,17 +130,9 @@ def sweep(
         )  # fmt: skip
     if method != "slabs":
         raise ValueError(f"method {method!r}: expected one of {METHODS}")
-    grouped = np.empty_like(order)
-    task_start = np.zeros(2 * MAX_SLABS + 1, dtype=np.int64)
-    phase_start = np.zeros(gauss_seidel.PHASES + 1, dtype=np.int64)
-    position = scene.bodies.position
-    renumber = np.empty(position.shape[0], dtype=np.int64)
-    tasks = gauss_seidel.partition_slabs(
-        kind, candidate, antagonist, order, position, slab_axis(scene.box, scene.gravity),
-        punch_is_body, MAX_SLABS, MIN_SLAB_CONTACTS, grouped, task_start, phase_start,
-        renumber,
-    )  # fmt: skip
-    if tasks == 2 and task_start[2] == task_start[1]:  # one slab, no serial group
+    part = partition(scene, kind, candidate, antagonist, order, punch_is_body)
+    grouped, renumber = part.grouped, part.renumber
+    if part.slabs == 1 and part.task_start[2] == part.task_start[1]:  # one slab, no serial group
         return gauss_seidel.sweep_until_change(
             *common, asked, symmetric, relaxation, tolerance, budget
         )  # fmt: skip
@@ -104,8 +149,8 @@ def sweep(
     result = gauss_seidel.sweep_slabs_until_change(
         g_kind, g_candidate, g_antagonist, g_frame, g_w_n, g_w_t, g_shift, g_friction,
         g_radius, g_inv_mass, g_inv_inertia, punch_inv_mass, g_velocity, g_spin,
-        punch_velocity, g_impulse, g_status, task_start, phase_start, symmetric, relaxation,
-        tolerance, budget,
+        punch_velocity, g_impulse, g_status, part.task_start, part.phase_start, symmetric,
+        relaxation, tolerance, budget,
     )  # fmt: skip
     gauss_seidel.scatter_slabs(
         grouped, renumber, g_velocity, g_spin, g_impulse, g_status, velocity, spin, impulse,

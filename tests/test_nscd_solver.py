@@ -9,6 +9,7 @@ import pytest
 from mechanics_scenes import scene_of
 from test_nscd_kernel import random_problem
 
+from dem import parallel_sweep
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem._kernels.codes import SPHERE_PUNCH, SPHERE_SPHERE
@@ -193,8 +194,24 @@ def settle(scene, params, steps, skin=5e-4):
     return [nscd_step(scene, detector, params) for _ in range(steps)]
 
 
+def slabs_at_every_size(monkeypatch) -> list:
+    """Let the slab sweep cut these small piles into slabs (MIN_SLAB_CONTACTS 1); returns
+    the list the partitions of the run are appended to."""
+    monkeypatch.setattr(parallel_sweep, "MIN_SLAB_CONTACTS", 1)
+    seen = []
+    partition = parallel_sweep.partition
+
+    def spy(*args):
+        seen.append(partition(*args))
+        return seen[-1]
+
+    monkeypatch.setattr(parallel_sweep, "partition", spy)
+    return seen
+
+
 @pytest.mark.parametrize("dim", [2, 3])
-def test_parallel_sweep_solves_the_same_step_within_the_tolerance(dim):
+def test_parallel_sweep_solves_the_same_step_within_the_tolerance(monkeypatch, dim):
+    seen = slabs_at_every_size(monkeypatch)
     tolerance = 1e-9
     base = NscdParameters(dt=1e-3, tolerance=tolerance, max_iterations=50_000, alert_distance=1e-4)
     scene = pile(dim, 40, seed=dim)
@@ -208,13 +225,15 @@ def test_parallel_sweep_solves_the_same_step_within_the_tolerance(dim):
         report = settle(twin, params, 1)[0]
         assert report.converged
         results[parallel] = twin.bodies.velocity
+    assert seen and all(part.slabs > 1 for part in seen)  # the slab sweep did run
     # Two Gauss–Seidel orders converged to e ≤ 1e-9 in the impulses: their velocities differ
     # by the unresolved part, bounded by a few tolerances of the velocity scale g·Δt.
     scale = 9.81 * base.dt
     assert np.max(np.abs(results[True] - results[False])) <= 100 * tolerance * scale
 
 
-def test_deterministic_parallel_runs_are_bitwise_identical_on_two_threads():
+def test_deterministic_parallel_runs_are_bitwise_identical_on_two_threads(monkeypatch):
+    seen = slabs_at_every_size(monkeypatch)
     params = NscdParameters(dt=1e-3, tolerance=1e-6, alert_distance=1e-4, parallel=True)
     threads = numba.get_num_threads()
     runs = []
@@ -227,6 +246,7 @@ def test_deterministic_parallel_runs_are_bitwise_identical_on_two_threads():
                          [r.iterations for r in reports]))  # fmt: skip
     finally:
         numba.set_num_threads(threads)
+    assert max(part.slabs for part in seen) > 1
     for other in runs[1:]:  # two runs on 2 threads, and one on 1 thread: the same bits
         assert np.array_equal(runs[0][0], other[0])
         assert np.array_equal(runs[0][1], other[1])

@@ -545,6 +545,7 @@ def partition_slabs(
     grouped: np.ndarray,
     task_start: np.ndarray,
     phase_start: np.ndarray,
+    slab: np.ndarray,
     renumber: np.ndarray,
 ) -> int:
     """Split the contacts into slab tasks along ``axis`` (module docstring, "Slabs").
@@ -564,8 +565,9 @@ def partition_slabs(
     ``phase_start`` (≥ PHASES + 1,) the first task of each phase: the interiors S tasks;
     the interfaces of even k; those of odd k (none when no particle is in two interfaces:
     then all are in the previous phase); the serial group, one task. The tasks of one
-    phase share no particle. ``renumber`` (N,) receives each particle's rank when they
-    are sorted by slab (stably). Returns the number of tasks, 2S. Depends on the inputs
+    phase share no particle. ``slab`` (N,) receives each particle's slab, ``renumber``
+    (N,) its rank when the particles are sorted by slab (stably). Returns the number of
+    tasks, 2S. Depends on the inputs
     only, not on the threads: deterministic.
     """
     n = order.shape[0]
@@ -603,7 +605,6 @@ def partition_slabs(
     for b in range(bins):
         slab_of_bin[b] = min((running * slabs) // max(n, 1), slabs - 1)
         running += histogram[b]
-    slab = np.empty(n_particles, dtype=np.int64)
     body_counts = np.zeros(slabs + 1, dtype=np.int64)
     for body in range(n_particles):
         slab[body] = slab_of_bin[body_bin[body]]
