@@ -39,6 +39,11 @@ the projection taken contact by contact and u recomputed from r, every ``check_e
 sweeps (default: every sweep) and after the last one. The residual adds impulses and
 velocities as Siconos does, so on a badly scaled W (max |W| = 2e-5 in
 ``LMGC_100_PR_PerioBox``) it is dominated by one of the two.
+
+The default sweep (``check_every`` = 1) walks W in d×d blocks with the check fused into
+it and the local solvers on scalars
+(:func:`dem._kernels.nsgs.sweep_blocks_until_natural_map`): the same arithmetic as the
+CSR kernel, in a third of its time on the 3D problems (docs/performance.md, FCLIB).
 """
 
 from __future__ import annotations
