@@ -10,7 +10,8 @@ alert distance) of N = 10³ … 10⁵ particles:
   (``dem.parallel_sweep``, the parallel default) on one and on two threads, (c) the
   coloured sweep (the greedy colouring, kept to be measured against) on one and two
   threads; besides the step, its time in the sweep kernel (``StepReport.sweep_time``,
-  the slab sweep's partition and gathers included) and per contact per sweep [ns];
+  the slab sweep's partition and gathers included) and per contact per sweep [ns], and
+  the sweeps the same step takes to the default tolerance 1e-4 in that setting's order;
 * **rebuild**: a forced rebuild of the candidate table on one and on two threads (the
   detector's own rule runs rebuilds under ``SERIAL_REBUILD_PARTICLES`` on one thread; it
   is lifted here to measure both);
@@ -23,6 +24,7 @@ and CPU time beside it says whether the second thread found a core.
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import sys
 import time
@@ -47,6 +49,8 @@ from dem.detection import Detector  # noqa: E402
 from dem.nscd import NscdParameters, nscd_step  # noqa: E402
 
 SWEEPS = 50
+#: The tolerance of the "sweeps to" column (NscdParameters' default).
+TOLERANCE = 1e-4
 
 
 def timed(function, repeats: int) -> tuple[float, float, list]:
@@ -92,11 +96,17 @@ def measure(count: int, repeats: int) -> list[dict]:
             wall, cpu, reports = timed(lambda p=params: nscd_step(scene, detector, p), repeats)
             sweep_wall = statistics.median(r.sweep_time for r in reports)
             sweep_cpu = statistics.median(r.sweep_cpu_time for r in reports)
+            # The same step to the default tolerance, from a copy of the same state: does
+            # the setting's order need more sweeps?
+            twin, twin_detector = copy.deepcopy((scene, detector))
+            converged = nscd_step(
+                twin, twin_detector, replace(params, tolerance=TOLERANCE, max_iterations=20_000)
+            ).iterations
             rows.append({"N": count, "part": "NSCD step", "setting": label, "threads": threads,
                          "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
                          "sweep wall [ms]": sweep_wall * 1e3, "sweep CPU [ms]": sweep_cpu * 1e3,
                          "sweep wall/contact-sweep [ns]": sweep_wall * per,
-                         "contacts": solved})  # fmt: skip
+                         "contacts": solved, f"sweeps to {TOLERANCE:g}": converged})  # fmt: skip
     finally:
         dem.parallel_sweep.sweep = default_sweep
     saved = dem.detection.SERIAL_REBUILD_PARTICLES
@@ -113,7 +123,7 @@ def measure(count: int, repeats: int) -> list[dict]:
                          "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
                          "sweep wall [ms]": nan, "sweep CPU [ms]": nan,
                          "sweep wall/contact-sweep [ns]": nan,
-                         "contacts": detector.table.count})  # fmt: skip
+                         "contacts": detector.table.count, f"sweeps to {TOLERANCE:g}": nan})  # fmt: skip
     finally:
         dem.detection.SERIAL_REBUILD_PARTICLES = saved
     return rows

@@ -3,8 +3,9 @@
 numba compiles a kernel at its first call for each set of argument types and, with
 ``cache=True`` (dem/_config.py), writes the machine code to ``NUMBA_CACHE_DIR``; later
 processes load it instead of compiling. :func:`warm_up` makes those first calls, in 2D
-and 3D, with a velocity- and a force-driven punch, serial and parallel sweeps, and the
-FCLIB solver, so that the first real run loads every kernel from the cache.
+and 3D, with a velocity- and a force-driven punch, serial and parallel (slab) sweeps —
+the sweep options too — and the FCLIB solver, so that the first real run loads every
+kernel from the cache.
 
 This is the one module under ``dem/_kernels`` that drives the Python layer (it needs
 scenes to call the kernels as a run calls them); nothing imports it but the set-up.
@@ -56,31 +57,41 @@ def _tiny_scene(dim: int, drive: int):
 def warm_up() -> float:
     """Call every kernel once (compiling it, or loading it from numba's cache); returns the
     seconds it took."""
-    from dem import nsgs
+    from dem import nsgs, parallel_sweep
     from dem.detection import Detector
     from dem.nscd import NscdParameters, nscd_step
     from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
 
     started = time.perf_counter()
-    for dim in (2, 3):
-        for drive in (DRIVE_VELOCITY, DRIVE_FORCE):
+    # The tiny scenes are far under the slab sweep's contacts a slab: let it cut them into
+    # slabs here, so that its kernels (partition, gathers, the parallel sweep) compile too.
+    min_slab_contacts = parallel_sweep.MIN_SLAB_CONTACTS
+    parallel_sweep.MIN_SLAB_CONTACTS = 1
+    try:
+        for dim in (2, 3):
+            for drive in (DRIVE_VELOCITY, DRIVE_FORCE):
+                for parallel in (False, True):
+                    scene = _tiny_scene(dim, drive)
+                    detector = Detector(dim, scene.box, 1e-4, 5e-4)
+                    params = NscdParameters(dt=1e-3, alert_distance=1e-4, parallel=parallel)
+                    for _ in range(3):
+                        nscd_step(scene, detector, params)
+                    detector.rebuild(scene.bodies, scene.walls, scene.punch)
+            # The sweep kernels are compiled per argument type: the default (table order,
+            # ω = 1: None, None) above, and here an explicit order with a relaxation (the
+            # options of NscdParameters), serial and parallel, so that a run choosing them
+            # does not compile either.
             for parallel in (False, True):
-                scene = _tiny_scene(dim, drive)
+                scene = _tiny_scene(dim, DRIVE_VELOCITY)
                 detector = Detector(dim, scene.box, 1e-4, 5e-4)
-                params = NscdParameters(dt=1e-3, alert_distance=1e-4, parallel=parallel)
+                options = NscdParameters(
+                    dt=1e-3, alert_distance=1e-4, sweep_order="upward", symmetric=True,
+                    relaxation=1.2, parallel=parallel,
+                )  # fmt: skip
                 for _ in range(3):
-                    nscd_step(scene, detector, params)
-                detector.rebuild(scene.bodies, scene.walls, scene.punch)
-        # The sweep kernel is compiled per argument type: the default (table order, ω = 1:
-        # None, None) above, and here an explicit order with a relaxation (the options of
-        # NscdParameters), so that a run choosing them does not compile either.
-        scene = _tiny_scene(dim, DRIVE_VELOCITY)
-        detector = Detector(dim, scene.box, 1e-4, 5e-4)
-        options = NscdParameters(
-            dt=1e-3, alert_distance=1e-4, sweep_order="upward", symmetric=True, relaxation=1.2
-        )
-        for _ in range(3):
-            nscd_step(scene, detector, options)
+                    nscd_step(scene, detector, options)
+    finally:
+        parallel_sweep.MIN_SLAB_CONTACTS = min_slab_contacts
     nsgs.warm_up()
     return time.perf_counter() - started
 
