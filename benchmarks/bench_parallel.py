@@ -83,6 +83,7 @@ def measure(count: int, repeats: int) -> list[dict]:
     )  # fmt: skip
     nscd_step(scene, detector, base)  # the table built, impulses warm
     solved = nscd_step(scene, detector, base).solved
+    start = copy.deepcopy((scene, detector))  # the state every setting's "sweeps to" starts from
     rows = []
     default_sweep = dem.parallel_sweep.sweep
     per = 1e9 / (SWEEPS * max(solved, 1))
@@ -96,9 +97,9 @@ def measure(count: int, repeats: int) -> list[dict]:
             wall, cpu, reports = timed(lambda p=params: nscd_step(scene, detector, p), repeats)
             sweep_wall = statistics.median(r.sweep_time for r in reports)
             sweep_cpu = statistics.median(r.sweep_cpu_time for r in reports)
-            # The same step to the default tolerance, from a copy of the same state: does
+            # One step to the default tolerance from the same state for every setting: does
             # the setting's order need more sweeps?
-            twin, twin_detector = copy.deepcopy((scene, detector))
+            twin, twin_detector = copy.deepcopy(start)
             converged = nscd_step(
                 twin, twin_detector, replace(params, tolerance=TOLERANCE, max_iterations=20_000)
             ).iterations
