@@ -1,4 +1,4 @@
-"""Both cores: the parallel sweeps (slabs, colours) and the parallel detection at 1 and 2 threads.
+"""Both cores: the slab-parallel sweep and the parallel detection at 1 and 2 threads.
 
     python benchmarks/bench_parallel.py [--sizes N ...] [--repeats R] [--out DIR] [--record]
 
@@ -7,9 +7,8 @@ alert distance) of N = 10³ … 10⁵ particles:
 
 * **sweep**: one NSCD step with exactly 50 sweeps (tolerance 0), detection included, as
   (a) the serial sweep in table order (today's default), (b) the slab sweep
-  (``dem.parallel_sweep``, the parallel default) on one and on two threads, (c) the
-  coloured sweep (the greedy colouring, kept to be measured against) on one and two
-  threads; besides the step, its time in the sweep kernel (``StepReport.sweep_time``,
+  (``dem.parallel_sweep``, ``NscdParameters.parallel``) on one and on two threads;
+  besides the step, its time in the sweep kernel (``StepReport.sweep_time``,
   the slab sweep's partition and gathers included) and per contact per sweep [ns], and
   the sweeps the same step takes to the default tolerance 1e-4 in that setting's order;
 * **rebuild**: a forced rebuild of the candidate table on one and on two threads (the
@@ -30,7 +29,6 @@ import sys
 import time
 from dataclasses import replace
 from datetime import UTC, datetime
-from functools import partial
 from pathlib import Path
 
 import numba
@@ -44,7 +42,6 @@ from bench_scaling import ALERT, SKIN, dense_scene  # noqa: E402
 from common import append_results, machine, markdown_table  # noqa: E402
 
 import dem.detection  # noqa: E402
-import dem.parallel_sweep  # noqa: E402
 from dem.detection import Detector  # noqa: E402
 from dem.nscd import NscdParameters, nscd_step  # noqa: E402
 
@@ -64,13 +61,11 @@ def timed(function, repeats: int) -> tuple[float, float, list]:
     return statistics.median(walls), statistics.median(cpus), results
 
 
-#: (label, NscdParameters.parallel, threads, dem.parallel_sweep.sweep's method)
+#: (label, NscdParameters.parallel, threads)
 SETTINGS = (
-    ("serial, table order", False, 1, None),
-    ("slabs", True, 1, "slabs"),
-    ("slabs", True, 2, "slabs"),
-    ("coloured", True, 1, "colours"),
-    ("coloured", True, 2, "colours"),
+    ("serial, table order", False, 1),
+    ("slabs", True, 1),
+    ("slabs", True, 2),
 )
 
 
@@ -85,31 +80,25 @@ def measure(count: int, repeats: int) -> list[dict]:
     solved = nscd_step(scene, detector, base).solved
     start = copy.deepcopy((scene, detector))  # the state every setting's "sweeps to" starts from
     rows = []
-    default_sweep = dem.parallel_sweep.sweep
     per = 1e9 / (SWEEPS * max(solved, 1))
-    try:
-        for label, parallel, threads, method in SETTINGS:
-            numba.set_num_threads(threads)
-            params = replace(base, parallel=parallel)
-            # nscd calls dem.parallel_sweep.sweep by attribute: the method is chosen here.
-            dem.parallel_sweep.sweep = partial(default_sweep, method=method or "slabs")
-            nscd_step(scene, detector, params)  # compiled / loaded, and the pool started
-            wall, cpu, reports = timed(lambda p=params: nscd_step(scene, detector, p), repeats)
-            sweep_wall = statistics.median(r.sweep_time for r in reports)
-            sweep_cpu = statistics.median(r.sweep_cpu_time for r in reports)
-            # One step to the default tolerance from the same state for every setting: does
-            # the setting's order need more sweeps?
-            twin, twin_detector = copy.deepcopy(start)
-            converged = nscd_step(
-                twin, twin_detector, replace(params, tolerance=TOLERANCE, max_iterations=20_000)
-            ).iterations
-            rows.append({"N": count, "part": "NSCD step", "setting": label, "threads": threads,
-                         "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
-                         "sweep wall [ms]": sweep_wall * 1e3, "sweep CPU [ms]": sweep_cpu * 1e3,
-                         "sweep wall/contact-sweep [ns]": sweep_wall * per,
-                         "contacts": solved, f"sweeps to {TOLERANCE:g}": converged})  # fmt: skip
-    finally:
-        dem.parallel_sweep.sweep = default_sweep
+    for label, parallel, threads in SETTINGS:
+        numba.set_num_threads(threads)
+        params = replace(base, parallel=parallel)
+        nscd_step(scene, detector, params)  # compiled / loaded, and the pool started
+        wall, cpu, reports = timed(lambda p=params: nscd_step(scene, detector, p), repeats)
+        sweep_wall = statistics.median(r.sweep_time for r in reports)
+        sweep_cpu = statistics.median(r.sweep_cpu_time for r in reports)
+        # One step to the default tolerance from the same state for every setting: does
+        # the setting's order need more sweeps?
+        twin, twin_detector = copy.deepcopy(start)
+        converged = nscd_step(
+            twin, twin_detector, replace(params, tolerance=TOLERANCE, max_iterations=20_000)
+        ).iterations
+        rows.append({"N": count, "part": "NSCD step", "setting": label, "threads": threads,
+                     "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
+                     "sweep wall [ms]": sweep_wall * 1e3, "sweep CPU [ms]": sweep_cpu * 1e3,
+                     "sweep wall/contact-sweep [ns]": sweep_wall * per,
+                     "contacts": solved, f"sweeps to {TOLERANCE:g}": converged})  # fmt: skip
     saved = dem.detection.SERIAL_REBUILD_PARTICLES
     dem.detection.SERIAL_REBUILD_PARTICLES = 0  # measure the pool at every size
     try:

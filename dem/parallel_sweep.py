@@ -2,8 +2,8 @@
 contacts are split into groups that share no movable body, and the sweep over them.
 
 :func:`sweep` is what :func:`dem.nscd._sweeps` calls when ``parallel`` is set; its kernels
-are in :mod:`dem._kernels.gauss_seidel`. The contacts are split into slabs of the bed
-along its widest horizontal axis (:func:`dem._kernels.gauss_seidel.partition_slabs`):
+are in :mod:`dem._kernels.slab_sweep`. The contacts are split into slabs of the bed
+along its widest horizontal axis (:func:`dem._kernels.slab_sweep.partition_slabs`):
 each sweep visits every slab's interior contacts in parallel, then the contacts across
 two neighbouring slabs, then a serial group (the force-driven punch's contacts).
 """
@@ -14,12 +14,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dem._kernels import gauss_seidel
+from dem._kernels import gauss_seidel, slab_sweep
 from dem.scene import Scene
 
 __all__ = [
     "MAX_SLABS",
-    "METHODS",
     "MIN_SLAB_CONTACTS",
     "Partition",
     "partition",
@@ -37,9 +36,6 @@ MAX_SLABS = 4
 #: cost of starting a parallel region (3.4 µs on two threads here, against ~11 ns a
 #: contact). With one slab the sweep is the serial kernel's, in the order asked.
 MIN_SLAB_CONTACTS = 4096
-#: The partitions :func:`sweep` knows: "slabs" (the default) and "colours" (the greedy
-#: colouring swept colour by colour; kept to be measured against).
-METHODS = ("slabs", "colours")
 
 
 def slab_axis(box: np.ndarray, gravity: np.ndarray) -> int:
@@ -54,7 +50,7 @@ def slab_axis(box: np.ndarray, gravity: np.ndarray) -> int:
 
 class Partition(NamedTuple):
     """The contacts of a solve split into slab tasks (:func:`partition`; the arrays of
-    :func:`dem._kernels.gauss_seidel.partition_slabs`)."""
+    :func:`dem._kernels.slab_sweep.partition_slabs`)."""
 
     slabs: int  #: S, the number of slabs
     axis: int  #: the axis the slabs are cut along
@@ -81,10 +77,10 @@ def partition(
     axis = slab_axis(scene.box, scene.gravity)
     grouped = np.empty_like(order)
     task_start = np.zeros(2 * MAX_SLABS + 1, dtype=np.int64)
-    phase_start = np.zeros(gauss_seidel.PHASES + 1, dtype=np.int64)
+    phase_start = np.zeros(slab_sweep.PHASES + 1, dtype=np.int64)
     slab = np.empty(position.shape[0], dtype=np.int64)
     renumber = np.empty(position.shape[0], dtype=np.int64)
-    tasks = gauss_seidel.partition_slabs(
+    tasks = slab_sweep.partition_slabs(
         kind, candidate, antagonist, order, position, axis, punch_is_body, MAX_SLABS,
         MIN_SLAB_CONTACTS, grouped, task_start, phase_start, slab, renumber,
     )  # fmt: skip
@@ -103,7 +99,6 @@ def sweep(
     relaxation: float | None,
     tolerance: float,
     budget: int,
-    method: str = "slabs",
 ) -> tuple[int, float]:
     """Gauss–Seidel over the solved contacts in parallel groups; returns (sweeps, relative
     change of the last one), as :func:`dem._kernels.gauss_seidel.sweep_until_change`.
@@ -112,24 +107,12 @@ def sweep(
     the serial kernel's arguments up to ``status`` (see :func:`dem.nscd._sweeps`), whose
     ``impulse`` and ``status`` receive the result; ``order`` the sweep order asked (None:
     the rows' own), kept within each group; ``punch_is_body`` whether the punch is moved
-    by its contacts (a force-driven punch); ``method`` one of :data:`METHODS`.
+    by its contacts (a force-driven punch).
     """
     kind, candidate, antagonist = arguments[0], arguments[1], arguments[2]
     asked = order
     if order is None:
         order = np.arange(kind.shape[0], dtype=np.int64)
-    if method == "colours":
-        coloured = np.empty_like(order)
-        colour_start = np.zeros(gauss_seidel.MAX_COLOURS + 2, dtype=np.int64)
-        n_colours = gauss_seidel.colour_contacts(
-            kind, candidate, antagonist, order, scene.bodies.count, punch_is_body, coloured,
-            colour_start,
-        )  # fmt: skip
-        return gauss_seidel.sweep_coloured_until_change(
-            *common, coloured, colour_start, n_colours, symmetric, relaxation, tolerance, budget,
-        )  # fmt: skip
-    if method != "slabs":
-        raise ValueError(f"method {method!r}: expected one of {METHODS}")
     part = partition(scene, kind, candidate, antagonist, order, punch_is_body)
     grouped, renumber = part.grouped, part.renumber
     if part.slabs == 1 and part.task_start[2] == part.task_start[1]:  # one slab, no serial group
@@ -142,17 +125,17 @@ def sweep(
     (_, _, _, frame, w_n, w_t, shift, friction, radius, inv_mass, inv_inertia,
      punch_inv_mass, velocity, spin, punch_velocity, impulse, status) = common  # fmt: skip
     (g_kind, g_candidate, g_antagonist, g_frame, g_w_n, g_w_t, g_shift, g_friction, g_radius,
-     g_inv_mass, g_inv_inertia, g_velocity, g_spin, g_impulse, g_status) = gauss_seidel.gather_slabs(
+     g_inv_mass, g_inv_inertia, g_velocity, g_spin, g_impulse, g_status) = slab_sweep.gather_slabs(
         grouped, renumber, kind, candidate, antagonist, frame, w_n, w_t, shift, friction,
         radius, inv_mass, inv_inertia, velocity, spin, impulse, status,
     )  # fmt: skip
-    result = gauss_seidel.sweep_slabs_until_change(
+    result = slab_sweep.sweep_slabs_until_change(
         g_kind, g_candidate, g_antagonist, g_frame, g_w_n, g_w_t, g_shift, g_friction,
         g_radius, g_inv_mass, g_inv_inertia, punch_inv_mass, g_velocity, g_spin,
         punch_velocity, g_impulse, g_status, part.task_start, part.phase_start, symmetric,
         relaxation, tolerance, budget,
     )  # fmt: skip
-    gauss_seidel.scatter_slabs(
+    slab_sweep.scatter_slabs(
         grouped, renumber, g_velocity, g_spin, g_impulse, g_status, velocity, spin, impulse,
         status,
     )  # fmt: skip

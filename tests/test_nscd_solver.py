@@ -1,5 +1,6 @@
 """The NSCD step's solver options: the per-step sweep cap, sweep orders, relaxation and the
-parallel coloured sweep (dem/nscd.py, dem/_kernels/gauss_seidel.py)."""
+parallel slab sweep (dem/nscd.py, dem/_kernels/gauss_seidel.py; the slab sweep's own
+tests are in test_parallel_sweep.py)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from test_nscd_kernel import random_problem
 from dem import parallel_sweep
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
-from dem._kernels.codes import SPHERE_PUNCH, SPHERE_SPHERE
+from dem._kernels.codes import SPHERE_PUNCH
 from dem._kernels.coulomb import project_coulomb, solve_diagonal_exact
 from dem.detection import Detector
 from dem.errors import InputError
@@ -117,56 +118,6 @@ def test_the_specialised_default_is_the_indexed_sweep_bitwise(dim, symmetric):
         results.append([*state, status, np.array(done)])
     for indexed, specialised in zip(*results, strict=True):
         assert np.array_equal(indexed, specialised)
-
-
-def colouring(dim, seed):
-    problem = random_problem(dim, seed)
-    kind, candidate, antagonist = problem[:3]
-    coloured = np.empty(kind.size, dtype=np.int64)
-    start = np.zeros(gauss_seidel.MAX_COLOURS + 2, dtype=np.int64)
-    n_colours = gauss_seidel.colour_contacts(
-        kind, candidate, antagonist, np.arange(kind.size), problem[4].size, False, coloured, start
-    )
-    return problem, coloured, start, n_colours
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_colours_share_no_body_and_cover_every_contact_once(seed):
-    (kind, candidate, antagonist, *_), coloured, start, n_colours = colouring(3, seed)
-    assert sorted(coloured.tolist()) == list(range(kind.size))
-    for c in range(n_colours):
-        members = coloured[start[c] : start[c + 1]]
-        bodies = [candidate[a] for a in members]
-        bodies += [antagonist[a] for a in members if kind[a] == SPHERE_SPHERE]
-        assert len(bodies) == len(set(bodies)), f"colour {c} shares a body"
-        # Within a colour the contacts keep the order they were given in.
-        assert np.all(np.diff(members) > 0)
-
-
-@pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("symmetric", [False, True])
-def test_coloured_sweep_is_the_serial_sweep_in_colour_order_bitwise(dim, symmetric):
-    problem, coloured, start, n_colours = colouring(dim, 4)
-    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
-     punch_velocity, shift, friction, impulse) = problem  # fmt: skip
-    frame, w_n, w_t = frames_of(
-        dim, kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia
-    )
-    results = []
-    for parallel in (False, True):
-        state = [velocity.copy(), spin.copy(), punch_velocity.copy(), impulse.copy()]
-        status = np.zeros(kind.size, dtype=np.int64)
-        common = (kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-                  inv_mass, inv_inertia, 0.0, *state, status)  # fmt: skip
-        if parallel:
-            gauss_seidel.sweep_coloured_until_change(
-                *common, coloured, start, n_colours, symmetric, 1.2, 0.0, 5
-            )
-        else:
-            gauss_seidel.sweep_until_change(*common, coloured, symmetric, 1.2, 0.0, 5)
-        results.append(state + [status])
-    for serial, parallel in zip(*results, strict=True):
-        assert np.array_equal(serial, parallel)
 
 
 def pile(dim: int, count: int, seed: int):

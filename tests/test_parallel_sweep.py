@@ -1,4 +1,4 @@
-"""The slab-parallel sweep (dem/parallel_sweep.py, dem/_kernels/gauss_seidel.py): the
+"""The slab-parallel sweep (dem/parallel_sweep.py, dem/_kernels/slab_sweep.py): the
 partition against its naive twin and its invariants, the sweep against the serial kernel
 in the same order (bitwise), on one and two threads (bitwise), and whole steps against
 the serial sweep (within the solver's tolerance)."""
@@ -14,7 +14,7 @@ import pytest
 from test_nscd_solver import pile, settle
 
 from dem import parallel_sweep
-from dem._kernels import gauss_seidel
+from dem._kernels import gauss_seidel, slab_sweep
 from dem._kernels import nscd as kernels
 from dem._kernels.codes import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
 from dem.detection import Detector
@@ -193,7 +193,7 @@ def test_partition_invariants(monkeypatch, dim, count, side, punch):
     assert sorted(part.grouped.tolist()) == list(range(kind.size))
     assert part.task_start[-1] == kind.size
     # No two tasks of one phase write the same body (the force-driven punch included).
-    for phase in range(gauss_seidel.PHASES):
+    for phase in range(slab_sweep.PHASES):
         owner = {}
         for task in range(part.phase_start[phase], part.phase_start[phase + 1]):
             for alpha in part.grouped[part.task_start[task] : part.task_start[task + 1]]:
