@@ -19,9 +19,14 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    loose beds overlap past mechanics.max_overlap (tests/stress, tests/test_fem_geometry).
 4. **Free velocity**: v_free = v_k + Δt g (gravity; spins unchanged: no torques).
 5. **Local frames and Delassus blocks** (diagonal for spheres, see dem/_kernels/nscd.py).
-6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses)
-   with the local law below, to the tolerance of :class:`NscdParameters`, in its sweep
-   order, relaxation and (optionally) parallel colours (dem/_kernels/gauss_seidel.py).
+6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses,
+   or extrapolated from the last two) with the local law below, to the tolerance of
+   :class:`NscdParameters`, in its sweep order, relaxation and (optionally) parallel
+   colours (dem/_kernels/gauss_seidel.py). The table's order is swept as it is below
+   ``SPATIAL_ORDER_ROWS`` solved contacts; larger solves are swept in the Morton order of
+   the contact points, over body arrays copied in the order the sweep first touches them
+   (the caches: on a shuffled bed, 57 ns CPU a contact-sweep at 10³, 152 at 10⁵ in the
+   table's order, 55 in this one; benchmarks/bench_scale.py --probe).
    ``max_iterations`` bounds the sweeps of the whole step: every solve of it (the
    active-set rounds of 6, the redone detections of 3) draws on one budget, and a step
    that spends it before its last solve converges is reported unconverged.
@@ -85,8 +90,12 @@ WARM_STARTS = ("previous", "extrapolated")
 #: points (:func:`spatial_rows`) instead of the table's (kind, candidate, antagonist)
 #: order, and (serial sweeps) over copies of the body arrays stored in the order the sweep
 #: first touches them (:func:`_relabelled_sweeps`). Below it, the table's order, bitwise
-#: the sweeps of before (the flagship: about 2000 contacts).
-SPATIAL_ORDER_ROWS = 10_000
+#: the sweeps of before (the flagship: about 2000 contacts). Measured (bench_scale.py,
+#: the widened deposition's first 78 steps): 75.9 → 53.6–56.2 ns CPU a contact-sweep at
+#: 10⁵ spheres, the sweeps a step unchanged; at 10⁴ the order applied to every solve gave
+#: 40.3 against 44.8. Not lower: with 10 000 the 8800-sphere deep bed (~27 000 contacts)
+#: took 408 sweeps a step against 330 in the table order (one run each, not resolved).
+SPATIAL_ORDER_ROWS = 50_000
 
 __all__ = [
     "SPATIAL_ORDER_ROWS",
@@ -559,11 +568,10 @@ def spatial_rows(rows: np.ndarray, kind: np.ndarray, point: np.ndarray) -> np.nd
 def _relabelled_sweeps(
     common: tuple, order: np.ndarray | None, params: NscdParameters, relaxation, budget: int
 ) -> tuple[int, float]:
-    """The serial sweeps over copies of the body arrays stored in the order the sweep first
-    touches the bodies (:func:`dem._kernels.nscd.first_touch_labels`), so that a body's
-    first touch in a sweep is the next entry of every body array, not a cache miss; the
-    velocities and spins are copied back after. The same arithmetic on the same values in
-    the same order: bitwise the same result as the sweeps on the bodies in place."""
+    """The serial sweeps over copies of the body arrays in the order the sweep first
+    touches the bodies (:func:`dem._kernels.nscd.first_touch_labels`: a first touch is the
+    next entry, not a cache miss), velocities and spins copied back after: the same
+    arithmetic in the same order, bitwise the sweeps on the bodies in place."""
     kind, candidate, antagonist = common[0], common[1], common[2]
     radius, inv_mass, inv_inertia = common[8], common[9], common[10]
     velocity, spin = common[12], common[13]
