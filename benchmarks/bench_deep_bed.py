@@ -69,7 +69,6 @@ VARIANTS = {
     "upward+parallel": {"sweep_order": "upward", "parallel": True},
     "tolerance 3e-4": {"tolerance": 3e-4},
     "symmetric, tolerance 3e-4": {"symmetric": True, "tolerance": 3e-4},
-    "extrapolated": {"warm_start": "extrapolated"},
 }
 #: What `demfem bench` runs (the others by --variants).
 DEFAULT_VARIANTS = ("baseline", "upward", "symmetric", "omega 1.3", "tolerance 3e-4")

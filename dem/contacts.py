@@ -10,8 +10,7 @@ antagonist) after every rebuild. Conventions (DESIGN.md, Mechanics):
   between the surfaces along it (negative when they overlap).
 * ``point`` is the contact point, midway across the gap on the line of centres (for an
   obstacle: the sphere's surface point facing it, shifted by half the gap).
-* ``impulse`` holds the local impulse of the antagonist on the candidate over the step
-  (``impulse_before`` the one of the step before),
+* ``impulse`` holds the local impulse of the antagonist on the candidate over the step,
   normal component first: (r_n, r_t) in 2D, (r_n, r_t1, r_t2) in 3D [N·s]. The tangent
   basis belongs to the mechanics, which builds it from the normal.
 """
@@ -48,10 +47,7 @@ __all__ = [
 
 
 #: The array fields of a :class:`CandidateTable`, in their declaration order.
-_ARRAY_FIELDS = (
-    "kind", "candidate", "antagonist", "gap", "normal", "point", "impulse", "status",
-    "impulse_before",
-)  # fmt: skip
+_ARRAY_FIELDS = ("kind", "candidate", "antagonist", "gap", "normal", "point", "impulse", "status")
 
 
 def _empty(shape: tuple[int, ...], dtype: type) -> np.ndarray:
@@ -72,9 +68,6 @@ class CandidateTable:
     point : float64 (n, dim)    contact point [m]
     impulse : float64 (n, dim)  local impulse, normal first [N·s]
     status : int8 (n,)          STATUS_NO_CONTACT, STATUS_STICK or STATUS_SLIP
-    impulse_before : float64 (n, dim)  the impulse of the step before ``impulse``'s [N·s]
-        (for the extrapolated warm start, NscdParameters.warm_start; carried over a rebuild
-        like ``impulse``; not in state files: a table read back starts it at zero)
     """
 
     dim: int
@@ -86,7 +79,6 @@ class CandidateTable:
     point: np.ndarray = field(default=None)  # type: ignore[assignment]
     impulse: np.ndarray = field(default=None)  # type: ignore[assignment]
     status: np.ndarray = field(default=None)  # type: ignore[assignment]
-    impulse_before: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         n = 0 if self.kind is None else self.kind.shape[0]
@@ -99,7 +91,6 @@ class CandidateTable:
             "point": ((n, self.dim), np.float64),
             "impulse": ((n, self.dim), np.float64),
             "status": ((n,), np.int8),
-            "impulse_before": ((n, self.dim), np.float64),
         }
         for name, (shape, dtype) in defaults.items():
             if getattr(self, name) is None:

@@ -12,8 +12,7 @@ one: a gap can then have closed by at most ``skin``, so no pair with a gap at mo
 The table is sorted by (kind, candidate, antagonist) after every rebuild, by
 construction and independently of the number of threads, which a bitwise restart needs
 (DESIGN.md, Deterministic mode). Impulses and statuses of pairs that survive a rebuild
-are carried over (warm start for the mechanics), and so are the impulses of the step
-before (``impulse_before``, for an extrapolated warm start); new pairs start at zero.
+are carried over (warm start for the mechanics); new pairs start at zero.
 
 Conventions (dem/contacts.py): the normal points from the antagonist to the candidate,
 the gap is the signed surface distance along it (negative for overlap), the contact
@@ -516,7 +515,6 @@ class Detector:
         if previous is None:
             table.impulse[:] = 0.0
             table.status[:] = 0
-            table.impulse_before[:] = 0.0
             return
         if previous.dim != self.dim:
             raise InputError("table.dim", previous.dim, f"must be {self.dim}")
@@ -535,17 +533,6 @@ class Detector:
                 previous.keys()[row].tolist(),
                 "the table must be strictly sorted by (kind, candidate, antagonist)",
             )
-        # The step before's impulses too (the extrapolated warm start, dem/nscd.py): the
-        # same merge, its statuses discarded.
-        kernels.carry_impulses(
-            np.ascontiguousarray(previous.kind, dtype=np.int64),
-            np.ascontiguousarray(previous.candidate, dtype=np.int64),
-            np.ascontiguousarray(previous.antagonist, dtype=np.int64),
-            np.ascontiguousarray(previous.impulse_before, dtype=np.float64),
-            np.ascontiguousarray(previous.status, dtype=np.int8),
-            table.kind, table.candidate, table.antagonist, table.impulse_before,
-            np.empty_like(table.status),
-        )  # fmt: skip
 
 
 def _refresh(*arguments) -> None:

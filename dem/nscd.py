@@ -19,10 +19,10 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    loose beds overlap past mechanics.max_overlap (tests/stress, tests/test_fem_geometry).
 4. **Free velocity**: v_free = v_k + Δt g (gravity; spins unchanged: no torques).
 5. **Local frames and Delassus blocks** (diagonal for spheres, see dem/_kernels/nscd.py).
-6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses,
-   or extrapolated from the last two) with the local law below, to the tolerance of
-   :class:`NscdParameters`, in its sweep order, relaxation and (optionally) parallel
-   colours (dem/_kernels/gauss_seidel.py). The table's order is swept as it is below
+6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses)
+   with the local law below, to the tolerance of :class:`NscdParameters`, in its sweep
+   order and relaxation, serial (dem/_kernels/gauss_seidel.py) or in parallel
+   (dem/parallel_sweep.py). The table's order is swept as it is below
    ``SPATIAL_ORDER_ROWS`` solved contacts; larger solves are swept in the Morton order of
    the contact points, over body arrays copied in the order the sweep first touches them
    (the caches: on a shuffled bed, 57 ns CPU a contact-sweep at 10³, 152 at 10⁵ in the
@@ -84,8 +84,6 @@ MAX_DETECTION_ROUNDS = 3
 SKIN_MARGIN = 2.0
 #: Orders the sweeps may visit the contacts in (NscdParameters.sweep_order).
 SWEEP_ORDERS = ("table", "upward", "downward")
-#: Warm starts of the sweeps (NscdParameters.warm_start).
-WARM_STARTS = ("previous", "extrapolated")
 #: Solves of at least this many contacts sweep them in the Morton order of their contact
 #: points (:func:`spatial_rows`) instead of the table's (kind, candidate, antagonist)
 #: order, and (serial sweeps) over copies of the body arrays stored in the order the sweep
@@ -100,7 +98,6 @@ SPATIAL_ORDER_ROWS = 50_000
 __all__ = [
     "SPATIAL_ORDER_ROWS",
     "SWEEP_ORDERS",
-    "WARM_STARTS",
     "NscdParameters",
     "StepReport",
     "contact_friction",
@@ -135,9 +132,6 @@ class NscdParameters:
     parallel : sweep the contacts by colours in parallel (no two contacts of a colour
         share a body; dem/_kernels/gauss_seidel.py): a Gauss–Seidel sweep in colour-major
         order, bitwise the same on any number of threads
-    warm_start : one of :data:`WARM_STARTS`: "previous" (each contact starts from the last
-        step's impulse) or "extrapolated" (from proj_K(2 r_{n−1} − r_{n−2}) where the
-        contact was loaded at both previous steps; dem._kernels.nscd.extrapolate_impulses)
     """
 
     dt: float
@@ -151,7 +145,6 @@ class NscdParameters:
     symmetric: bool = False
     relaxation: float = 1.0
     parallel: bool = False
-    warm_start: str = "previous"
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
@@ -169,10 +162,6 @@ class NscdParameters:
         if self.sweep_order not in SWEEP_ORDERS:
             raise InputError(
                 "mechanics.sweep_order", self.sweep_order, f"must be one of {list(SWEEP_ORDERS)}"
-            )
-        if self.warm_start not in WARM_STARTS:
-            raise InputError(
-                "mechanics.warm_start", self.warm_start, f"must be one of {list(WARM_STARTS)}"
             )
         if not 0.0 < self.relaxation < 2.0:
             raise InputError("mechanics.relaxation", self.relaxation, "must be in (0, 2)")
@@ -324,7 +313,6 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     impulse, solved, frame = solution.impulse, solution.solved, solution.frame
     n_all = table.count
 
-    table.impulse_before[:] = table.impulse  # r_{n−1}, carried: the next step's r_{n−2}
     table.impulse[:] = impulse
     table.status[:] = solution.status
 
@@ -435,14 +423,7 @@ def _solve(
     # Open gaps may close exactly; overlaps are undone at a fraction β of their depth a step.
     gap_shift = np.where(table.gap >= 0.0, table.gap, params.overlap_correction * table.gap) / dt
     shift = np.where(newton > 0.0, -newton, gap_shift)
-    start = table.impulse
-    if params.warm_start == "extrapolated":
-        start = np.empty_like(table.impulse)
-        kernels.extrapolate_impulses(
-            np.ascontiguousarray(table.impulse), np.ascontiguousarray(table.impulse_before),
-            friction, start,
-        )  # fmt: skip
-    impulse = np.where(table.gap[:, None] <= params.alert_distance, start, 0.0)
+    impulse = np.where(table.gap[:, None] <= params.alert_distance, table.impulse, 0.0)
     status = np.zeros(n_all, dtype=np.int64)
     solved = (table.gap <= params.alert_distance) | (
         table.gap + dt * free_u_n <= params.alert_distance

@@ -30,12 +30,11 @@ from dem._kernels.codes import (
     STATUS_SLIP,
     STATUS_STICK,
 )
-from dem._kernels.coulomb import bipotential_local_iteration, project_coulomb
+from dem._kernels.coulomb import bipotential_local_iteration
 
 __all__ = [
     "apply_impulses",
     "build_frames",
-    "extrapolate_impulses",
     "first_touch_labels",
     "relative_normal_velocity",
     "spatial_order",
@@ -480,30 +479,3 @@ def first_touch_labels(
                 labels[count] = j
                 count += 1
     return count
-
-
-@njit(**JIT)
-def extrapolate_impulses(
-    impulse: np.ndarray, before: np.ndarray, friction: np.ndarray, out: np.ndarray
-) -> None:
-    """The extrapolated warm start r⁰ = proj_K(2 r_{n−1} − r_{n−2}) of each contact loaded
-    at both previous steps (r_n > 0 in ``impulse`` and ``before``), projected on its
-    Coulomb cone K (friction μ); any other contact keeps r_{n−1}.
-
-    Parameters
-    ----------
-    impulse : (n, d) r_{n−1}, the last step's local impulses [N·s]
-    before : (n, d) r_{n−2}, the step's before [N·s]
-    friction : (n,) μ
-    out : (n, d) out, the warm start [N·s]
-    """
-    dim = impulse.shape[1]
-    tau = np.empty(dim)
-    for alpha in range(impulse.shape[0]):
-        if impulse[alpha, 0] <= 0.0 or before[alpha, 0] <= 0.0:
-            for a in range(dim):
-                out[alpha, a] = impulse[alpha, a]
-            continue
-        for a in range(dim):
-            tau[a] = 2.0 * impulse[alpha, a] - before[alpha, a]
-        project_coulomb(tau, friction[alpha], out[alpha])
