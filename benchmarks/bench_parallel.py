@@ -16,8 +16,9 @@ alert distance) of N = 10³ … 10⁵ particles:
   is lifted here to measure both);
 
 each the median over repeats of wall time and of the process's CPU time (all threads).
-The machine is shared: a speed-up is wall(1 thread) / wall(2 threads) in the same run,
-and CPU time beside it says whether the second thread found a core.
+Every timed call starts from a copy of the same state and the settings alternate within
+each repeat. The machine is shared: a speed-up is wall(1 thread) / wall(2 threads) in the
+same run, and CPU time beside it says whether the second thread found a core.
 """
 
 from __future__ import annotations
@@ -50,15 +51,11 @@ SWEEPS = 50
 TOLERANCE = 1e-4
 
 
-def timed(function, repeats: int) -> tuple[float, float, list]:
-    """Median wall and CPU seconds of ``function()`` over ``repeats`` calls, and its results."""
-    walls, cpus, results = [], [], []
-    for _ in range(repeats):
-        wall, cpu = time.perf_counter(), time.process_time()
-        results.append(function())
-        walls.append(time.perf_counter() - wall)
-        cpus.append(time.process_time() - cpu)
-    return statistics.median(walls), statistics.median(cpus), results
+def timed(function) -> tuple[float, float, object]:
+    """Wall and CPU seconds of one call of ``function()``, and its result."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = function()
+    return time.perf_counter() - wall, time.process_time() - cpu, result
 
 
 #: (label, NscdParameters.parallel, threads)
@@ -70,6 +67,9 @@ SETTINGS = (
 
 
 def measure(count: int, repeats: int) -> list[dict]:
+    """The rows of one size N: every timed call starts from a copy of the same state, and
+    the settings alternate within each repeat (a step's cost depends on the state, and a
+    shared machine's speed drifts: neither may pass for a setting's difference)."""
     scene = dense_scene(3, count)
     detector = Detector(3, scene.box, ALERT, SKIN)
     base = NscdParameters(
@@ -78,44 +78,60 @@ def measure(count: int, repeats: int) -> list[dict]:
     )  # fmt: skip
     nscd_step(scene, detector, base)  # the table built, impulses warm
     solved = nscd_step(scene, detector, base).solved
-    start = copy.deepcopy((scene, detector))  # the state every setting's "sweeps to" starts from
-    rows = []
+    start = copy.deepcopy((scene, detector))
     per = 1e9 / (SWEEPS * max(solved, 1))
-    for label, parallel, threads in SETTINGS:
-        numba.set_num_threads(threads)
-        params = replace(base, parallel=parallel)
-        nscd_step(scene, detector, params)  # compiled / loaded, and the pool started
-        wall, cpu, reports = timed(lambda p=params: nscd_step(scene, detector, p), repeats)
-        sweep_wall = statistics.median(r.sweep_time for r in reports)
-        sweep_cpu = statistics.median(r.sweep_cpu_time for r in reports)
-        # One step to the default tolerance from the same state for every setting: does
-        # the setting's order need more sweeps?
-        twin, twin_detector = copy.deepcopy(start)
-        converged = nscd_step(
-            twin, twin_detector, replace(params, tolerance=TOLERANCE, max_iterations=20_000)
-        ).iterations
-        rows.append({"N": count, "part": "NSCD step", "setting": label, "threads": threads,
-                     "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
-                     "sweep wall [ms]": sweep_wall * 1e3, "sweep CPU [ms]": sweep_cpu * 1e3,
-                     "sweep wall/contact-sweep [ns]": sweep_wall * per,
-                     "contacts": solved, f"sweeps to {TOLERANCE:g}": converged})  # fmt: skip
+    steps = {setting: [] for setting in SETTINGS}
+    rebuilds = {1: [], 2: []}
     saved = dem.detection.SERIAL_REBUILD_PARTICLES
     dem.detection.SERIAL_REBUILD_PARTICLES = 0  # measure the pool at every size
     try:
-        for threads in (1, 2):
-            numba.set_num_threads(threads)
-            detector.rebuild(scene.bodies, scene.walls, scene.punch)
-            wall, cpu, _ = timed(
-                lambda: detector.rebuild(scene.bodies, scene.walls, scene.punch), repeats
-            )
-            nan = float("nan")
-            rows.append({"N": count, "part": "rebuild", "setting": "prange", "threads": threads,
-                         "wall [ms]": wall * 1e3, "CPU [ms]": cpu * 1e3,
-                         "sweep wall [ms]": nan, "sweep CPU [ms]": nan,
-                         "sweep wall/contact-sweep [ns]": nan,
-                         "contacts": detector.table.count, f"sweeps to {TOLERANCE:g}": nan})  # fmt: skip
+        for repeat in range(repeats + 1):  # the first round compiles / loads, untimed
+            for setting in SETTINGS:
+                numba.set_num_threads(setting[2])
+                twin, twin_detector = copy.deepcopy(start)
+                params = replace(base, parallel=setting[1])
+                measured = timed(lambda p=params, s=twin, d=twin_detector: nscd_step(s, d, p))
+                if repeat:
+                    steps[setting].append(measured)
+            for threads in (1, 2):
+                numba.set_num_threads(threads)
+                twin, twin_detector = copy.deepcopy(start)
+                measured = timed(
+                    lambda s=twin, d=twin_detector: d.rebuild(s.bodies, s.walls, s.punch)
+                )
+                if repeat:
+                    rebuilds[threads].append((*measured[:2], twin_detector.table.count))
     finally:
         dem.detection.SERIAL_REBUILD_PARTICLES = saved
+    rows = []
+    nan = float("nan")
+    for setting in SETTINGS:
+        label, parallel, threads = setting
+        numba.set_num_threads(threads)
+        # One step to the default tolerance from the same state: does the setting's order
+        # need more sweeps?
+        twin, twin_detector = copy.deepcopy(start)
+        converged = nscd_step(
+            twin, twin_detector,
+            replace(base, parallel=parallel, tolerance=TOLERANCE, max_iterations=20_000),
+        ).iterations  # fmt: skip
+        runs = steps[setting]
+        sweep_wall = statistics.median(r.sweep_time for _, _, r in runs)
+        rows.append({"N": count, "part": "NSCD step", "setting": label, "threads": threads,
+                     "wall [ms]": statistics.median(w for w, _, _ in runs) * 1e3,
+                     "CPU [ms]": statistics.median(c for _, c, _ in runs) * 1e3,
+                     "sweep wall [ms]": sweep_wall * 1e3,
+                     "sweep CPU [ms]": statistics.median(r.sweep_cpu_time for _, _, r in runs) * 1e3,
+                     "sweep wall/contact-sweep [ns]": sweep_wall * per,
+                     "contacts": solved, f"sweeps to {TOLERANCE:g}": converged})  # fmt: skip
+    for threads in (1, 2):
+        runs = rebuilds[threads]
+        rows.append({"N": count, "part": "rebuild", "setting": "prange", "threads": threads,
+                     "wall [ms]": statistics.median(w for w, _, _ in runs) * 1e3,
+                     "CPU [ms]": statistics.median(c for _, c, _ in runs) * 1e3,
+                     "sweep wall [ms]": nan, "sweep CPU [ms]": nan,
+                     "sweep wall/contact-sweep [ns]": nan, "contacts": runs[0][2],
+                     f"sweeps to {TOLERANCE:g}": nan})  # fmt: skip
     return rows
 
 

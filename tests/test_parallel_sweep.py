@@ -177,8 +177,14 @@ def test_partition_matches_its_naive_twin(monkeypatch, dim, count, side, punch):
     expected_phases = [0, slabs, slabs + slabs // 2 if split else 2 * slabs - 1, 2 * slabs - 1,
                        2 * slabs]  # fmt: skip
     assert part.phase_start.tolist() == expected_phases
-    # Slab order of the particles: by slab, then by index.
-    assert np.array_equal(np.argsort(part.renumber), np.lexsort((np.arange(count), slab)))
+    # Slab order of the particles: by slab; within a slab by the sweep's first touch, then
+    # the untouched ones by index.
+    first_touch = 2 * kind.size + np.arange(count)  # the untouched: after, by index
+    for p, alpha in reversed(list(enumerate(part.grouped))):
+        if kind[alpha] == SPHERE_SPHERE:
+            first_touch[antagonist[alpha]] = 2 * p + 1  # the candidate, then the antagonist
+        first_touch[candidate[alpha]] = 2 * p
+    assert np.array_equal(np.argsort(part.renumber), np.lexsort((first_touch, slab)))
 
 
 @pytest.mark.parametrize(("dim", "count", "side", "punch"), CASES)

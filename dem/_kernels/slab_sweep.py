@@ -82,8 +82,9 @@ def partition_slabs(
     the interfaces of even k; those of odd k (none when no particle is in two interfaces:
     then all are in the previous phase); the serial group, one task. The tasks of one
     phase share no particle. ``slab`` (N,) receives each particle's slab, ``renumber``
-    (N,) its rank when the particles are sorted by slab (stably). Returns the number of
-    tasks, 2S. Depends on the inputs
+    (N,) its index when the particles are sorted by slab, within a slab in the order the
+    tasks (in ``grouped``) first touch them, then the untouched ones by index. Returns the
+    number of tasks, 2S. Depends on the inputs
     only, not on the threads: deterministic.
     """
     n = order.shape[0]
@@ -171,13 +172,23 @@ def partition_slabs(
     phase_start[2] = slabs + slabs // 2 if split else serial
     phase_start[3] = serial
     phase_start[4] = serial + 1
-    # The particles renumbered slab by slab (stably): two threads then never write
-    # particles whose velocities share a cache line, but at the slabs' ends.
+    # The particles renumbered slab by slab, so that two threads never write particles
+    # whose velocities share a cache line (but at the slabs' ends); within a slab in the
+    # order the sweep first touches them (the next label is then the next entry of the
+    # body arrays, on a shuffled bed too), the particles no contact touches after.
     for k in range(slabs):
         body_counts[k + 1] += body_counts[k]
+    renumber[:] = -1
+    for p in range(n):
+        alpha = grouped[p]
+        for body in (candidate[alpha], antagonist[alpha] if kind[alpha] == SPHERE_SPHERE else -1):
+            if body >= 0 and renumber[body] == -1:
+                renumber[body] = body_counts[slab[body]]
+                body_counts[slab[body]] += 1
     for body in range(n_particles):
-        renumber[body] = body_counts[slab[body]]
-        body_counts[slab[body]] += 1
+        if renumber[body] == -1:
+            renumber[body] = body_counts[slab[body]]
+            body_counts[slab[body]] += 1
     return serial + 1
 
 
