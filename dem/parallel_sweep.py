@@ -32,10 +32,14 @@ __all__ = [
 #: the 10⁵ dense packing 4 beat 2 and 8 on one and on two threads (50 sweeps, medians of
 #: 7, 17 December 2026: 273, 320, 281 ms on one thread, 148, 208, 165 ms on two).
 MAX_SLABS = 4
-#: Contacts a slab holds at least (fewer slabs otherwise): a slab's pass must dwarf the
-#: cost of starting a parallel region (3.4 µs on two threads here, against ~11 ns a
-#: contact). With one slab the sweep is the serial kernel's, in the order asked.
-MIN_SLAB_CONTACTS = 4096
+#: Contacts a slab holds at least (fewer slabs otherwise; with one slab the sweep is the
+#: serial kernel's, in the order asked, bitwise). Below ~50 000 contacts two threads did
+#: not pay here: on the dense 10⁴ packing (29 829 contacts, 50 sweeps, two runs, medians
+#: of 5, 17 December 2026) the slab sweep took 15.9 and 20.4 ms on two threads against
+#: 16.4 and 17.1 ms for the serial one (the partition and gathers ~1.5 ms of it, the
+#: machine's own two-thread gain on this memory-bound loop 1.05–1.39×); on the 10⁵ one
+#: (298 023) 202 and 206 ms against 284 and 265 ms.
+MIN_SLAB_CONTACTS = 25_000
 
 
 def slab_axis(box: np.ndarray, gravity: np.ndarray) -> int:
