@@ -69,12 +69,13 @@ def partition_slabs(
     The slabs are cut where the count of the contacts (by their candidate's coordinate on
     ``axis``) reaches k/S of the whole, so that they hold about as many contacts each; S
     is the largest even number ≤ ``max_slabs`` for which the particles' extent on
-    ``axis`` is at least S times the longest contact along it (1 when fewer than two
-    fit). A particle is in the slab of its centre (``position`` (N, d) [m]); a contact
-    whose particles are in one slab k is interior to k, one across slabs k and k + 1 an
-    interface of (k, k + 1); a contact with the force-driven punch (``punch_is_body``) or
-    across more than two slabs goes to the serial group. Walls and a velocity-driven
-    punch are not moved by their contacts and do not count.
+    ``axis`` is at least S times the longest contact along it and every slab holds
+    ``min_contacts`` contacts on average (1 when fewer than two fit). A particle is in
+    the slab of its centre (``position`` (N, d) [m]); a contact whose particles are in
+    one slab k is interior to k, one across slabs k and k + 1 an interface of (k, k + 1);
+    a contact with the force-driven punch (``punch_is_body``) or across more than two
+    slabs goes to the serial group. Walls and a velocity-driven punch are not moved by
+    their contacts and do not count.
 
     ``grouped`` (n,) receives the contacts task by task, each task in ``order``'s order;
     ``task_start`` (≥ 2·max_slabs + 1,) the start of each task in ``grouped``;
