@@ -10,7 +10,7 @@ a loose lattice and deposited under gravity for a fixed number of 1 ms steps. Si
 2100 spheres in 0.05 × 0.05 m (0.22 m deep), ``8800`` 8800 in 0.105 × 0.1 m.
 
 Each variant of :class:`dem.nscd.NscdParameters` (sweep order, symmetric sweeps,
-relaxation, parallel colours) deposits the same bed for the same steps, one after the
+relaxation, parallel slabs) deposits the same bed for the same steps, one after the
 other in one process. Reported per variant: sweeps a step (mean, 95th percentile), steps
 at the cap (``mechanics.max_iterations``) and unconverged, the largest law violation,
 wall and CPU time, the bed's height at the end; and its **accuracy** against a

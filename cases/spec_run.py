@@ -89,9 +89,9 @@ class MechanicsSpec:
     )  # fmt: skip
     parallel_sweep: bool = key(
         False,
-        doc="sweep the contacts by colours in parallel (no two contacts of a colour share a"
-        " body): a Gauss–Seidel sweep in colour-major order, bitwise the same on any number"
-        " of threads",
+        doc="sweep the contacts by slabs of the bed in parallel: Gauss–Seidel in slab order,"
+        " bitwise the same on any number of threads; below 50 000 solved contacts the serial"
+        " sweep (two threads pay from about 10⁵ particles, on an otherwise idle machine)",
     )
 
 

@@ -129,9 +129,9 @@ class NscdParameters:
     symmetric : alternate the direction of successive sweeps (symmetric Gauss–Seidel)
     relaxation : ω in (0, 2): each contact's update is r ← proj_K(ω r_new + (1 − ω) r_old)
         (1: plain Gauss–Seidel)
-    parallel : sweep the contacts by colours in parallel (no two contacts of a colour
-        share a body; dem/_kernels/gauss_seidel.py): a Gauss–Seidel sweep in colour-major
-        order, bitwise the same on any number of threads
+    parallel : sweep the contacts by slabs of the bed in parallel (dem/parallel_sweep.py):
+        Gauss–Seidel in slab order, bitwise the same on any number of threads; below 50 000
+        solved contacts the serial sweep
     """
 
     dt: float
