@@ -384,22 +384,19 @@ def main(argv: list[str] | None = None) -> int:
             both = {r["problem"] for r in rows}
             shared = [n for n in sorted(both)
                       if by[(n, "default")]["solved"] and by[(n, "Siconos NSGS")]["solved"]]  # fmt: skip
-            values = [by[(n, "default")]["time"] / by[(n, "Siconos NSGS")]["time"] for n in shared]
-            big = "; ".join(
-                f"{name} {by[(name, 'default')]['time'] / by[(name, 'Siconos NSGS')]['time']:.2f}"
-                for _, name in largest
-            )
-            ratios.append(f"- tolerance {tol:g}: median workbench/Siconos time {np.median(values):.2f} "
-                          f"over the {len(shared)} problems both solve; five largest: {big}")  # fmt: skip
             # CPU time beside the wall time: the machine is shared, the wall time waits for
             # a core; both solvers are single-threaded.
-            cpu = [by[(n, "default")]["cpu"] / by[(n, "Siconos NSGS")]["cpu"] for n in shared]
-            big_cpu = "; ".join(
-                f"{name} {by[(name, 'default')]['cpu'] / by[(name, 'Siconos NSGS')]['cpu']:.2f}"
-                for _, name in largest
-            )
-            ratios.append(f"- tolerance {tol:g}, CPU time: median workbench/Siconos {np.median(cpu):.2f}; "
-                          f"five largest: {big_cpu}")  # fmt: skip
+            for measure, what in (("time", ""), ("cpu", ", CPU time")):
+                ratio = {
+                    n: by[(n, "default")][measure] / by[(n, "Siconos NSGS")][measure]
+                    for n in set(shared) | {name for _, name in largest}
+                }
+                big = "; ".join(f"{name} {ratio[name]:.2f}" for _, name in largest)
+                ratios.append(
+                    f"- tolerance {tol:g}{what}: median workbench/Siconos "
+                    f"{np.median([ratio[n] for n in shared]):.2f} over the {len(shared)} problems "
+                    f"both solve; five largest: {big}"
+                )
     detail = []
     for r in rows:
         detail.append({"problem": r["problem"], "tol": r["tol"], "solver": r["solver"],

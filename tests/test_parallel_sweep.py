@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numba
 import numpy as np
 import pytest
-from test_nscd_solver import pile, settle
+from test_nscd_solver import pile, settle, slabs_at_every_size
 
 from dem import parallel_sweep
 from dem._kernels import gauss_seidel, slab_sweep
@@ -314,15 +314,7 @@ def punched_pile(dim: int, count: int, seed: int):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_parallel_step_with_a_force_driven_punch_solves_the_serial_step(monkeypatch, dim):
-    monkeypatch.setattr(parallel_sweep, "MIN_SLAB_CONTACTS", 1)
-    seen = []
-    partition = parallel_sweep.partition
-
-    def spy(*args):
-        seen.append(partition(*args))
-        return seen[-1]
-
-    monkeypatch.setattr(parallel_sweep, "partition", spy)
+    seen = slabs_at_every_size(monkeypatch)
     # 1e-7: in 2D the pile under the force-driven punch does not reach 1e-9 within 50 000
     # sweeps with either sweep (measured); 1e-7 takes 35.
     tolerance = 1e-7
