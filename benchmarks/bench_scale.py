@@ -83,11 +83,11 @@ def run_one(scene_name: str, count: int, steps: int, wall_limit: float, out: Pat
     """Deposit ``count`` spheres for up to ``steps`` steps in this process; the record."""
     from bench_deep_bed import parameters_of, start
 
-    import dem.nscd
+    import dem.spatial_order
     from dem.nscd import nscd_step
 
     record: dict = {"scene": scene_name, "N": count, "started": f"{datetime.now(UTC):%H:%M:%S}",
-                    "spatial order rows": dem.nscd.SPATIAL_ORDER_ROWS}  # fmt: skip
+                    "spatial order rows": dem.spatial_order.SPATIAL_ORDER_ROWS}  # fmt: skip
     path = out / f"scale_{scene_name}_{count}.json"
     record["rss after import [MB]"] = rss_mb()
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -196,14 +196,14 @@ def probe(sizes: list[int], repeats: int) -> list[dict]:
     """The cost of a contact-sweep [ns CPU] in steps of exactly PROBE_SWEEPS sweeps
     (StepReport.sweep_cpu_time), per layout × numbering × row order (table or Morton), and
     the bytes a sweep streams: the per-contact arrays and the body arrays."""
-    import dem.nscd
+    import dem.spatial_order
     from dem.detection import Detector
     from dem.nscd import NscdParameters, nscd_step
 
     alert, skin = 1e-4, 5e-4  # m, the flagship's (bench_scaling)
     params = NscdParameters(dt=1e-3, alert_distance=alert, tolerance=1e-300,
                             max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
-    saved = dem.nscd.SPATIAL_ORDER_ROWS
+    saved = dem.spatial_order.SPATIAL_ORDER_ROWS
     rows = []
     try:
         for count in sizes:
@@ -215,7 +215,7 @@ def probe(sizes: list[int], repeats: int) -> list[dict]:
                 state = (bodies.velocity.copy(), bodies.spin.copy(), bodies.position.copy(),
                          scene.candidates.copy())  # fmt: skip
                 for order, threshold in (("table", 1 << 62), ("Morton, relabelled", 0)):
-                    dem.nscd.SPATIAL_ORDER_ROWS = threshold
+                    dem.spatial_order.SPATIAL_ORDER_ROWS = threshold
                     costs, walls = [], []
                     for _ in range(repeats):
                         # Every timed step solves the same problem from cold impulses, so
@@ -242,7 +242,7 @@ def probe(sizes: list[int], repeats: int) -> list[dict]:
                     })  # fmt: skip
                     print(rows[-1], flush=True)
     finally:
-        dem.nscd.SPATIAL_ORDER_ROWS = saved
+        dem.spatial_order.SPATIAL_ORDER_ROWS = saved
     return rows
 
 
@@ -278,7 +278,7 @@ def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]
 
     from bench_deep_bed import parameters_of, start
 
-    import dem.nscd
+    import dem.spatial_order
     from dem.detection import Detector
     from dem.nscd import NscdParameters, nscd_step
 
@@ -289,13 +289,13 @@ def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]
     alert, skin = case.detection.alert_distance, case.detection.skin
     params = NscdParameters(dt=case.mechanics.dt, alert_distance=alert, tolerance=1e-300,
                             max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
-    saved = dem.nscd.SPATIAL_ORDER_ROWS
+    saved = dem.spatial_order.SPATIAL_ORDER_ROWS
     rows = []
     try:
         for k in tiles:
             tiled = tiled_scene(scene, k)
             for order, threshold in (("table", 1 << 62), ("Morton, relabelled", 0)):
-                dem.nscd.SPATIAL_ORDER_ROWS = threshold
+                dem.spatial_order.SPATIAL_ORDER_ROWS = threshold
                 costs = []
                 for _ in range(repeats):
                     trial = copy.deepcopy(tiled)
@@ -306,7 +306,7 @@ def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]
                              "ns CPU/contact-sweep (median)": float(np.median(costs)) * 1e9})  # fmt: skip
                 print(rows[-1], flush=True)
     finally:
-        dem.nscd.SPATIAL_ORDER_ROWS = saved
+        dem.spatial_order.SPATIAL_ORDER_ROWS = saved
     return rows
 
 
@@ -330,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record", action="store_true", help="append to benchmarks/RESULTS.md")
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--spatial-rows", type=int, default=None,
-                        help="dem.nscd.SPATIAL_ORDER_ROWS for the run (default: the module's)")  # fmt: skip
+                        help="dem.spatial_order.SPATIAL_ORDER_ROWS for the run")  # fmt: skip
     parser.add_argument("--probe", action="store_true",
                         help="time the sweep alone on dense packings: numbering × row order")  # fmt: skip
     parser.add_argument("--repeats", type=int, default=3, help="steps timed a probe setting")
@@ -359,9 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
         return 0
     if args.spatial_rows is not None:
-        import dem.nscd
+        import dem.spatial_order
 
-        dem.nscd.SPATIAL_ORDER_ROWS = args.spatial_rows
+        dem.spatial_order.SPATIAL_ORDER_ROWS = args.spatial_rows
     if args.child is not None:
         run_one(args.scene, args.child, args.steps, args.wall_limit, args.out)
         return 0

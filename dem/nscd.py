@@ -23,7 +23,7 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    with the local law below, to the tolerance of :class:`NscdParameters`, in its sweep
    order and relaxation, serial (dem/_kernels/gauss_seidel.py) or in parallel
    (dem/parallel_sweep.py). The table's order is swept as it is below
-   ``SPATIAL_ORDER_ROWS`` solved contacts; larger solves are swept in the Morton order of
+   ``dem.spatial_order.SPATIAL_ORDER_ROWS`` solved contacts; larger solves are swept in the Morton order of
    the contact points, over body arrays copied in the order the sweep first touches them
    (the caches: on a shuffled bed, 57 ns CPU a contact-sweep at 10³, 152 at 10⁵ in the
    table's order, 55 in this one; benchmarks/bench_scale.py --probe).
@@ -66,7 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dem import parallel_sweep
+from dem import parallel_sweep, spatial_order
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL, CandidateTable
@@ -84,26 +84,14 @@ MAX_DETECTION_ROUNDS = 3
 SKIN_MARGIN = 2.0
 #: Orders the sweeps may visit the contacts in (NscdParameters.sweep_order).
 SWEEP_ORDERS = ("table", "upward", "downward")
-#: Solves of at least this many contacts sweep them in the Morton order of their contact
-#: points (:func:`spatial_rows`) instead of the table's (kind, candidate, antagonist)
-#: order, and (serial sweeps) over copies of the body arrays stored in the order the sweep
-#: first touches them (:func:`_relabelled_sweeps`). Below it, the table's order, bitwise
-#: the sweeps of before (the flagship: about 2000 contacts). Measured (bench_scale.py,
-#: the widened deposition's first 78 steps): 75.9 → 53.6–56.2 ns CPU a contact-sweep at
-#: 10⁵ spheres, the sweeps a step unchanged; at 10⁴ the order applied to every solve gave
-#: 40.3 against 44.8. Not lower: with 10 000 the 8800-sphere deep bed (~27 000 contacts)
-#: took 408 sweeps a step against 330 in the table order (one run each, not resolved).
-SPATIAL_ORDER_ROWS = 50_000
 
 __all__ = [
-    "SPATIAL_ORDER_ROWS",
     "SWEEP_ORDERS",
     "NscdParameters",
     "StepReport",
     "contact_friction",
     "nscd_step",
     "punch_drive_velocity",
-    "spatial_rows",
 ]
 
 
@@ -433,7 +421,7 @@ def _solve(
     # solved velocities close, and the sweeps resume (rarely more than one round).
     iterations, residual, rounds, pending = 0, 0.0, 0, False
     sweep_time = sweep_cpu_time = 0.0
-    rows = spatial_rows(np.flatnonzero(solved), table.kind, table.point)
+    rows = spatial_order.spatial_rows(np.flatnonzero(solved), table.kind, table.point)
     warm = rows
     end_u_n = np.empty(n_all)
     while rows.size:
@@ -467,7 +455,7 @@ def _solve(
         if not pending or rounds >= MAX_ACTIVE_SET_ROUNDS or iterations >= budget:
             break
         solved |= reached
-        rows = spatial_rows(np.flatnonzero(solved), table.kind, table.point)
+        rows = spatial_order.spatial_rows(np.flatnonzero(solved), table.kind, table.point)
         warm = np.zeros(0, dtype=np.int64)  # impulses already in the velocities; new rows at 0
         impulse[reached] = 0.0
 
@@ -523,8 +511,10 @@ def _sweeps(
     # (dem/_kernels/gauss_seidel.py: the default's loop, about 20 % cheaper a contact).
     relaxation = None if params.relaxation == 1.0 else params.relaxation
     if not params.parallel:
-        if rows.size >= SPATIAL_ORDER_ROWS:
-            return _relabelled_sweeps(common, order, params, relaxation, budget)
+        if rows.size >= spatial_order.SPATIAL_ORDER_ROWS:
+            return spatial_order.relabelled_sweeps(
+                common, order, params.symmetric, relaxation, params.tolerance, budget
+            )
         return gauss_seidel.sweep_until_change(
             *common, order, params.symmetric, relaxation, params.tolerance, budget
         )
@@ -532,49 +522,6 @@ def _sweeps(
         scene, arguments, common, order, punch_inv_mass > 0.0, params.symmetric, relaxation,
         params.tolerance, budget,
     )  # fmt: skip
-
-
-def spatial_rows(rows: np.ndarray, kind: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """The solved ``rows`` (ascending table rows) in the order the sweeps visit them: the
-    table's own below ``SPATIAL_ORDER_ROWS``, else by kind, then by the Morton code of their
-    contact points ``point[rows]`` (ties in table order;
-    :func:`dem._kernels.nscd.spatial_order`)."""
-    if rows.size < SPATIAL_ORDER_ROWS:
-        return rows
-    order = np.empty(rows.size, dtype=np.int64)
-    kernels.spatial_order(kind[rows], np.ascontiguousarray(point[rows]), order)
-    return rows[order]
-
-
-def _relabelled_sweeps(
-    common: tuple, order: np.ndarray | None, params: NscdParameters, relaxation, budget: int
-) -> tuple[int, float]:
-    """The serial sweeps over copies of the body arrays in the order the sweep first
-    touches the bodies (:func:`dem._kernels.nscd.first_touch_labels`: a first touch is the
-    next entry, not a cache miss), velocities and spins copied back after: the same
-    arithmetic in the same order, bitwise the sweeps on the bodies in place."""
-    kind, candidate, antagonist = common[0], common[1], common[2]
-    radius, inv_mass, inv_inertia = common[8], common[9], common[10]
-    velocity, spin = common[12], common[13]
-    visit = (kind, candidate, antagonist) if order is None else (
-        kind[order], candidate[order], antagonist[order]
-    )  # fmt: skip
-    labels = np.empty(radius.size, dtype=np.int64)
-    new_label = np.empty(radius.size, dtype=np.int64)
-    touched = kernels.first_touch_labels(*visit, labels, new_label)
-    labels = labels[:touched]
-    spheres = kind == SPHERE_SPHERE
-    local_antagonist = np.where(spheres, new_label[antagonist], antagonist)
-    local_velocity = velocity[labels]
-    local_spin = spin[labels]
-    sweeps, residual = gauss_seidel.sweep_until_change(
-        kind, new_label[candidate], local_antagonist, *common[3:8], radius[labels],
-        inv_mass[labels], inv_inertia[labels], common[11], local_velocity, local_spin,
-        *common[14:], order, params.symmetric, relaxation, params.tolerance, budget,
-    )  # fmt: skip
-    velocity[labels] = local_velocity
-    spin[labels] = local_spin
-    return sweeps, residual
 
 
 def _sweep_order(name: str, point: np.ndarray, gravity: np.ndarray) -> np.ndarray | None:

@@ -1,4 +1,4 @@
-"""The sweep's spatial order for large solves (dem/nscd.py, ``SPATIAL_ORDER_ROWS``): the
+"""The sweep's spatial order for large solves (dem/spatial_order.py, ``SPATIAL_ORDER_ROWS``): the
 Morton order of the contacts against a naive twin, the relabelled body arrays bitwise
 neutral, a spatially ordered step equal to the table-ordered one within the solver's
 tolerance (its impulses stored back in table order, so the warm start carries), and the
@@ -15,12 +15,13 @@ from mechanics_scenes import scene_of
 from test_nscd_kernel import random_problem
 from test_nscd_solver import frames_of
 
-import dem.nscd
+import dem.spatial_order
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem.contacts import SPHERE_SPHERE
 from dem.detection import Detector
-from dem.nscd import NscdParameters, nscd_step, spatial_rows
+from dem.nscd import NscdParameters, nscd_step
+from dem.spatial_order import spatial_rows
 
 NEVER = 1 << 62  # a threshold no solve reaches: the table order
 
@@ -65,9 +66,9 @@ def test_spatial_rows_keeps_the_table_order_below_the_threshold(monkeypatch):
     point = rng.uniform(0.0, 1.0, (50, 3))
     kind = np.zeros(50, dtype=np.int64)
     rows = np.flatnonzero(rng.uniform(size=50) < 0.5)
-    monkeypatch.setattr(dem.nscd, "SPATIAL_ORDER_ROWS", rows.size + 1)
+    monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", rows.size + 1)
     assert spatial_rows(rows, kind, point) is rows
-    monkeypatch.setattr(dem.nscd, "SPATIAL_ORDER_ROWS", rows.size)
+    monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", rows.size)
     ordered = spatial_rows(rows, kind, point)
     assert np.array_equal(np.sort(ordered), rows)
     assert np.array_equal(ordered, rows[twin_morton_order(kind[rows], point[rows])])
@@ -90,7 +91,9 @@ def test_relabelled_body_arrays_give_bitwise_the_sweeps_in_place(dim, ordered):
         common = (kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
                   inv_mass, inv_inertia, 0.0, v, w, p, r, status)  # fmt: skip
         if relabelled:
-            out = dem.nscd._relabelled_sweeps(common, order, params, None, params.max_iterations)
+            out = dem.spatial_order.relabelled_sweeps(
+                common, order, params.symmetric, None, params.tolerance, params.max_iterations
+            )
         else:
             out = gauss_seidel.sweep_until_change(
                 *common, order, False, None, params.tolerance, params.max_iterations
@@ -124,7 +127,7 @@ def test_a_spatially_ordered_step_equals_the_table_order_within_the_tolerance(mo
                             max_iterations=200_000, drive_punch=False)  # fmt: skip
     velocities = []
     for threshold in (NEVER, 0):
-        monkeypatch.setattr(dem.nscd, "SPATIAL_ORDER_ROWS", threshold)
+        monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
         scene = lattice_pile(friction=0.0)
         report = nscd_step(scene, Detector(3, scene.box, 1e-4, 5e-4), params)
         assert report.converged and report.solved > 300
@@ -142,7 +145,7 @@ def test_the_impulses_are_stored_back_in_the_table_order_and_carry(monkeypatch):
     step is the sum of its contacts' impulses as the table stores them, row by row (the
     sweeps apply exactly those increments; a row's impulse stored under another row's key
     breaks it), and the next step, warm-started from them, needs far fewer sweeps."""
-    monkeypatch.setattr(dem.nscd, "SPATIAL_ORDER_ROWS", 0)
+    monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", 0)
     params = NscdParameters(dt=1e-3, alert_distance=1e-4, tolerance=1e-8,
                             max_iterations=200_000, drive_punch=False)  # fmt: skip
     scene = lattice_pile(friction=0.3)
@@ -180,14 +183,14 @@ def test_the_flagship_is_far_below_the_threshold_and_its_steps_are_bitwise_uncha
 
     case = punching_case()
     results = []
-    for threshold in (dem.nscd.SPATIAL_ORDER_ROWS, NEVER):
-        monkeypatch.setattr(dem.nscd, "SPATIAL_ORDER_ROWS", threshold)
+    for threshold in (dem.spatial_order.SPATIAL_ORDER_ROWS, NEVER):
+        monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
         scene, detector = start(case)
         params = parameters_of(case)
         reports = [nscd_step(scene, detector, params) for _ in range(20)]
         results.append((scene.bodies.velocity.copy(), scene.candidates.impulse.copy(), reports))
     (v_a, r_a, reports_a), (v_b, r_b, reports_b) = results
     # Margin: the punching's table grows little (2449 rows at its step 300).
-    assert max(report.candidates for report in reports_a) < dem.nscd.SPATIAL_ORDER_ROWS / 3
+    assert max(report.candidates for report in reports_a) < dem.spatial_order.SPATIAL_ORDER_ROWS / 3
     assert np.array_equal(v_a, v_b) and np.array_equal(r_a, r_b)
     assert [r.iterations for r in reports_a] == [r.iterations for r in reports_b]

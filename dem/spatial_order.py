@@ -1,0 +1,78 @@
+"""The order the sweeps of a large solve visit its contacts, and the body arrays they touch.
+
+Step 6 of :func:`dem.nscd.nscd_step`. Solves of at least ``SPATIAL_ORDER_ROWS`` contacts are
+swept in the Morton order of their contact points (:func:`spatial_rows`), over copies of the
+body arrays stored in the order the sweep first touches them (:func:`relabelled_sweeps`): on
+a shuffled bed a contact-sweep cost 57 ns of CPU at 10³ spheres and 152 at 10⁵ in the
+table's order, 55 in this one (benchmarks/bench_scale.py --probe; docs/performance.md,
+"Scale"). The cause is the cache misses on the bodies, not the contact arrays' bandwidth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dem._kernels import gauss_seidel
+from dem._kernels import nscd as kernels
+from dem.contacts import SPHERE_SPHERE
+
+__all__ = ["SPATIAL_ORDER_ROWS", "relabelled_sweeps", "spatial_rows"]
+
+#: Solves of at least this many contacts sweep them in the Morton order of their contact
+#: points (:func:`spatial_rows`) instead of the table's (kind, candidate, antagonist)
+#: order, and (serial sweeps) over copies of the body arrays stored in the order the sweep
+#: first touches them (:func:`relabelled_sweeps`). Below it, the table's order, bitwise
+#: the sweeps of before (the flagship: about 2000 contacts). Measured (bench_scale.py,
+#: the widened deposition's first 78 steps): 75.9 → 53.6–56.2 ns CPU a contact-sweep at
+#: 10⁵ spheres, the sweeps a step unchanged; at 10⁴ the order applied to every solve gave
+#: 40.3 against 44.8. Not lower: with 10 000 the 8800-sphere deep bed (~27 000 contacts)
+#: took 408 sweeps a step against 330 in the table order (one run each, not resolved).
+SPATIAL_ORDER_ROWS = 50_000
+
+
+def spatial_rows(rows: np.ndarray, kind: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """The solved ``rows`` (ascending table rows) in the order the sweeps visit them: the
+    table's own below ``SPATIAL_ORDER_ROWS``, else by kind, then by the Morton code of their
+    contact points ``point[rows]`` (ties in table order;
+    :func:`dem._kernels.nscd.spatial_order`)."""
+    if rows.size < SPATIAL_ORDER_ROWS:
+        return rows
+    order = np.empty(rows.size, dtype=np.int64)
+    kernels.spatial_order(kind[rows], np.ascontiguousarray(point[rows]), order)
+    return rows[order]
+
+
+def relabelled_sweeps(
+    common: tuple,
+    order: np.ndarray | None,
+    symmetric: bool,
+    relaxation: float | None,
+    tolerance: float,
+    budget: int,
+) -> tuple[int, float]:
+    """The serial sweeps over copies of the body arrays in the order the sweep first
+    touches the bodies (:func:`dem._kernels.nscd.first_touch_labels`: a first touch is the
+    next entry, not a cache miss), velocities and spins copied back after: the same
+    arithmetic in the same order, bitwise the sweeps on the bodies in place."""
+    kind, candidate, antagonist = common[0], common[1], common[2]
+    radius, inv_mass, inv_inertia = common[8], common[9], common[10]
+    velocity, spin = common[12], common[13]
+    visit = (kind, candidate, antagonist) if order is None else (
+        kind[order], candidate[order], antagonist[order]
+    )  # fmt: skip
+    labels = np.empty(radius.size, dtype=np.int64)
+    new_label = np.empty(radius.size, dtype=np.int64)
+    touched = kernels.first_touch_labels(*visit, labels, new_label)
+    labels = labels[:touched]
+    spheres = kind == SPHERE_SPHERE
+    local_antagonist = np.where(spheres, new_label[antagonist], antagonist)
+    local_velocity = velocity[labels]
+    local_spin = spin[labels]
+    sweeps, residual = gauss_seidel.sweep_until_change(
+        kind, new_label[candidate], local_antagonist, *common[3:8], radius[labels],
+        inv_mass[labels], inv_inertia[labels], common[11], local_velocity, local_spin,
+        *common[14:], order, symmetric, relaxation, tolerance, budget,
+    )  # fmt: skip
+    velocity[labels] = local_velocity
+    spin[labels] = local_spin
+    return sweeps, residual
