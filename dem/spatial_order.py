@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from dem._kernels import gauss_seidel
+from dem._kernels import compact_sweep, gauss_seidel
 from dem._kernels import nscd as kernels
-from dem.contacts import SPHERE_SPHERE
+from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE
 
-__all__ = ["SPATIAL_ORDER_ROWS", "relabelled_sweeps", "spatial_rows"]
+__all__ = ["COMPACT_LAYOUT", "SPATIAL_ORDER_ROWS", "relabelled_sweeps", "spatial_rows"]
 
 #: Solves of at least this many contacts sweep them in the Morton order of their contact
 #: points (:func:`spatial_rows`) instead of the table's (kind, candidate, antagonist)
@@ -28,6 +28,11 @@ __all__ = ["SPATIAL_ORDER_ROWS", "relabelled_sweeps", "spatial_rows"]
 #: 40.3 against 44.8. Not lower: with 10 000 the 8800-sphere deep bed (~27 000 contacts)
 #: took 408 sweeps a step against 330 in the table order (one run each, not resolved).
 SPATIAL_ORDER_ROWS = 50_000
+
+#: The sweeps of :func:`relabelled_sweeps` over the compact copies of
+#: :mod:`dem._kernels.compact_sweep` (fewer bytes a contact; bitwise the same sweeps);
+#: False: the standard arrays (benchmarks/bench_scale.py compares both).
+COMPACT_LAYOUT = True
 
 
 def spatial_rows(rows: np.ndarray, kind: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -53,10 +58,15 @@ def relabelled_sweeps(
     """The serial sweeps over copies of the body arrays in the order the sweep first
     touches the bodies (:func:`dem._kernels.nscd.first_touch_labels`: a first touch is the
     next entry, not a cache miss), velocities and spins copied back after: the same
-    arithmetic in the same order, bitwise the sweeps on the bodies in place."""
+    arithmetic in the same order, bitwise the sweeps on the bodies in place.
+
+    With ``COMPACT_LAYOUT`` (and no force-driven punch contact) the copies are the compact
+    ones of :mod:`dem._kernels.compact_sweep` (contacts in their sweep order, 113 B a 3D
+    contact against 160, one record a body), impulses and statuses copied back to their
+    rows; else the standard arrays with the bodies relabelled."""
     kind, candidate, antagonist = common[0], common[1], common[2]
     radius, inv_mass, inv_inertia = common[8], common[9], common[10]
-    velocity, spin = common[12], common[13]
+    punch_inv_mass, velocity, spin = common[11], common[12], common[13]
     visit = (kind, candidate, antagonist) if order is None else (
         kind[order], candidate[order], antagonist[order]
     )  # fmt: skip
@@ -64,6 +74,11 @@ def relabelled_sweeps(
     new_label = np.empty(radius.size, dtype=np.int64)
     touched = kernels.first_touch_labels(*visit, labels, new_label)
     labels = labels[:touched]
+    # A force-driven punch's contacts have a full Delassus block: the standard kernel.
+    general = punch_inv_mass > 0.0 and bool(np.any(kind == SPHERE_PUNCH))
+    if COMPACT_LAYOUT and not general and touched < 2**31:
+        return _compact_sweeps(common, order, labels, new_label, symmetric, relaxation,
+                               tolerance, budget)  # fmt: skip
     spheres = kind == SPHERE_SPHERE
     local_antagonist = np.where(spheres, new_label[antagonist], antagonist)
     local_velocity = velocity[labels]
@@ -75,4 +90,40 @@ def relabelled_sweeps(
     )  # fmt: skip
     velocity[labels] = local_velocity
     spin[labels] = local_spin
+    return sweeps, residual
+
+
+def _compact_sweeps(
+    common: tuple,
+    order: np.ndarray | None,
+    labels: np.ndarray,
+    new_label: np.ndarray,
+    symmetric: bool,
+    relaxation: float | None,
+    tolerance: float,
+    budget: int,
+) -> tuple[int, float]:
+    """:func:`relabelled_sweeps` over the compact copies: the contacts packed in the order
+    the sweeps visit them (``order``, or the rows'), the bodies in ``labels``' order; the
+    same contact sequence and arithmetic as the standard kernel (t2 = n × t1 formed as
+    the frames are built), so bitwise its result."""
+    kind, candidate, antagonist, frame = common[0], common[1], common[2], common[3]
+    velocity, spin, punch_velocity, impulse, status = common[12:17]
+    n, dim = frame.shape[0], frame.shape[1]
+    visit = np.arange(n, dtype=np.int64) if order is None else order
+    record = np.empty((n, 10 if dim == 3 else 6))
+    index = np.empty((n, 2), dtype=np.int32)
+    compact_sweep.pack_contacts(kind, candidate, antagonist, frame, *common[4:8], visit,
+                                new_label, record, index)  # fmt: skip
+    body = np.empty((labels.size, dim + spin.shape[1] + 3))
+    compact_sweep.pack_bodies(labels, common[8], common[9], common[10], velocity, spin, body)
+    local_impulse = np.ascontiguousarray(impulse[visit])
+    local_status = status[visit].astype(np.int8)
+    sweeps, residual = compact_sweep.compact_sweep_until_change(
+        record, index, body, punch_velocity, local_impulse, local_status, symmetric,
+        relaxation, tolerance, budget,
+    )  # fmt: skip
+    compact_sweep.unpack_bodies(labels, body, velocity, spin)
+    impulse[visit] = local_impulse
+    status[visit] = local_status
     return sweeps, residual

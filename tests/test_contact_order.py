@@ -16,9 +16,9 @@ from test_nscd_kernel import random_problem
 from test_nscd_solver import frames_of
 
 import dem.spatial_order
-from dem._kernels import gauss_seidel
+from dem._kernels import compact_sweep, gauss_seidel
 from dem._kernels import nscd as kernels
-from dem.contacts import SPHERE_SPHERE
+from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE
 from dem.detection import Detector
 from dem.nscd import NscdParameters, nscd_step
 from dem.spatial_order import spatial_rows
@@ -105,6 +105,76 @@ def test_relabelled_body_arrays_give_bitwise_the_sweeps_in_place(dim, ordered):
         assert np.array_equal(a, b)
     # The relabelling did move the bodies: the problem has spheres shared by contacts.
     assert np.count_nonzero(kind == SPHERE_SPHERE) > 5
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize(
+    ("ordered", "symmetric", "relaxation"),
+    [(False, False, None), (True, False, None), (False, True, None), (True, True, 1.3)],
+)
+def test_the_compact_layout_gives_bitwise_the_standard_sweeps(monkeypatch, dim, ordered,
+                                                              symmetric, relaxation):  # fmt: skip
+    """The compact copies (dem/_kernels/compact_sweep.py) against the standard kernel on
+    the bodies in place, from the same inputs: the same contact sequence and the same
+    operations in the same order — t2 = n × t1 formed by the formula build_frames stores
+    it with — so equality is exact, in 2D and 3D, with walls and a velocity-driven punch,
+    in the rows' order or an explicit one, symmetric and relaxed."""
+    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
+     punch_velocity, shift, friction, impulse) = random_problem(dim, seed=21 + dim)  # fmt: skip
+    frame, w_n, w_t = frames_of(dim, kind, candidate, antagonist, normal, radius, inv_mass,
+                                inv_inertia)  # fmt: skip
+    order = np.random.default_rng(2).permutation(kind.size).astype(np.int64) if ordered else None
+    calls = []
+    real = compact_sweep.compact_sweep_until_change
+    monkeypatch.setattr(compact_sweep, "compact_sweep_until_change",
+                        lambda *a: calls.append(1) or real(*a))  # fmt: skip
+    results = []
+    for compact in (False, True):
+        v, w, p = velocity.copy(), spin.copy(), punch_velocity.copy()
+        r, status = impulse.copy(), np.zeros(kind.size, dtype=np.int64)
+        common = (kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
+                  inv_mass, inv_inertia, 0.0, v, w, p, r, status)  # fmt: skip
+        if compact:
+            out = dem.spatial_order.relabelled_sweeps(common, order, symmetric, relaxation,
+                                                      1e-300, 25)  # fmt: skip
+        else:
+            out = gauss_seidel.sweep_until_change(*common, order, symmetric, relaxation,
+                                                  1e-300, 25)  # fmt: skip
+        results.append((out, v, w, p, r, status))
+    assert calls == [1]  # the compact kernel did the sweeps
+    (out_a, *arrays_a), (out_b, *arrays_b) = results
+    assert out_a == out_b and out_a[0] == 25
+    for a, b in zip(arrays_a, arrays_b, strict=True):
+        assert np.array_equal(a, b)
+    # Every status occurs and the impulses moved: the test exercises the whole law.
+    assert set(np.unique(arrays_a[-1])) == {0, 1, 2} or dim == 2
+    assert not np.array_equal(arrays_a[3], impulse)
+
+
+def test_a_force_driven_punch_keeps_the_standard_kernel(monkeypatch):
+    """Its contacts' blocks are not diagonal: the compact kernel is not called, and the
+    relabelled standard sweeps are bitwise the sweeps in place."""
+    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
+     punch_velocity, shift, friction, impulse) = random_problem(3, seed=5)  # fmt: skip
+    assert np.any(kind == SPHERE_PUNCH)
+    frame, w_n, w_t = frames_of(3, kind, candidate, antagonist, normal, radius, inv_mass,
+                                inv_inertia)  # fmt: skip
+    monkeypatch.setattr(compact_sweep, "compact_sweep_until_change", None)  # a call fails
+    results = []
+    for relabelled in (False, True):
+        v, w, p = velocity.copy(), spin.copy(), punch_velocity.copy()
+        r, status = impulse.copy(), np.zeros(kind.size, dtype=np.int64)
+        common = (kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
+                  inv_mass, inv_inertia, 50.0, v, w, p, r, status)  # fmt: skip
+        sweep = dem.spatial_order.relabelled_sweeps if relabelled else (
+            lambda c, *rest: gauss_seidel.sweep_until_change(*c, *rest)
+        )  # fmt: skip
+        results.append((sweep(common, None, False, None, 1e-300, 10), v, w, p, r, status))
+    (out_a, *arrays_a), (out_b, *arrays_b) = results
+    assert out_a == out_b
+    for a, b in zip(arrays_a, arrays_b, strict=True):
+        assert np.array_equal(a, b)
+    assert not np.array_equal(results[0][3], punch_velocity)  # the punch did move
 
 
 def lattice_pile(shape=(6, 5, 4), friction: float = 0.3):
