@@ -310,6 +310,153 @@ def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]
     return rows
 
 
+def spy_on(sweeps, captured: list):
+    """``sweeps`` (relabelled_sweeps) that first appends its inputs to ``captured``:
+    (common, order, symmetric, relaxation), the arrays copied before the sweeps change them."""
+
+    def spy(common, order, *rest):
+        captured.append((tuple(np.copy(a) if isinstance(a, np.ndarray) else a for a in common),
+                         order, *rest[:2]))  # fmt: skip
+        return sweeps(common, order, *rest)
+
+    return spy
+
+
+def captured_solve(scene, case) -> tuple:
+    """The inputs of the serial sweeps of one NSCD step of ``scene`` from cold impulses,
+    rows in the Morton order (``SPATIAL_ORDER_ROWS`` 0 for it): (common, order,
+    symmetric, relaxation) as :func:`dem.spatial_order.relabelled_sweeps` received them,
+    the mutable arrays copied before the sweeps changed them."""
+    import dem.spatial_order
+    from dem.detection import Detector
+    from dem.nscd import NscdParameters, nscd_step
+
+    alert, skin = case.detection.alert_distance, case.detection.skin
+    params = NscdParameters(dt=case.mechanics.dt, alert_distance=alert, tolerance=1e-300,
+                            max_iterations=1, drive_punch=False)  # fmt: skip
+    saved = dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.relabelled_sweeps
+    captured = []
+    try:
+        dem.spatial_order.SPATIAL_ORDER_ROWS = 0
+        dem.spatial_order.relabelled_sweeps = spy_on(saved[1], captured)
+        nscd_step(scene, Detector(3, scene.box, alert, skin), params)
+    finally:
+        dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.relabelled_sweeps = saved
+    return captured[0]
+
+
+#: Mutable members of the sweeps' ``common`` tuple: velocity, spin, punch velocity,
+#: impulse, status (dem/nscd.py, _sweeps).
+MUTABLE = (12, 13, 14, 15, 16)
+
+
+def kernel_variants(common: tuple) -> dict:
+    """The four ways to sweep the captured solve: (order, layout) → a call of the sweeps.
+    "table": the rows in the table's (kind, candidate, antagonist) order, "Morton" as
+    captured; "in place" the standard kernel on the bodies as numbered, "relabelled" the
+    standard arrays over first-touch body copies (COMPACT_LAYOUT off), "compact" the
+    compact copies (dem/_kernels/compact_sweep.py)."""
+    import dem.spatial_order
+    from dem._kernels import gauss_seidel
+
+    table = np.lexsort((common[2], common[1], common[0]))
+    # The per-contact members: kind … friction (0–7), impulse and status (15, 16).
+    in_table = tuple(a[table] if k < 8 or k in (15, 16) else a for k, a in enumerate(common))
+
+    # Tolerance −1: every call makes exactly `sweeps` sweeps, whatever the impulses do.
+    def in_place(arrays, sweeps):
+        return gauss_seidel.sweep_until_change(*arrays, None, False, None, -1.0, sweeps)
+
+    def relabelled(compact):
+        def call(arrays, sweeps):
+            dem.spatial_order.COMPACT_LAYOUT = compact
+            try:
+                return dem.spatial_order.relabelled_sweeps(arrays, None, False, None, -1.0, sweeps)
+            finally:
+                dem.spatial_order.COMPACT_LAYOUT = True
+        return call
+
+    return {
+        ("table", "in place"): (in_table, in_place),
+        ("table", "compact"): (in_table, relabelled(True)),
+        ("Morton", "relabelled"): (common, relabelled(False)),
+        ("Morton", "compact"): (common, relabelled(True)),
+    }
+
+
+def kernel_replay(sizes: list[int], steps: int, tiles: list[int], repeats: int) -> list[dict]:
+    """The widened deposition of each of ``sizes`` stepped ``steps`` times: its last step's
+    first solver call (k = 0 in ``tiles``: warm-started, as the run solves it), or its bed
+    after the steps tiled k × k (:func:`captured_solve`, cold impulses), captured and
+    swept PROBE_SWEEPS times by each of :func:`kernel_variants`, from copies of the same
+    inputs, the variants alternating within each of ``repeats`` rounds: ns CPU (wall) a
+    contact-sweep of the whole call (copies and packing included), medians; and whether
+    the variants sharing an order end bitwise equal."""
+    from bench_deep_bed import parameters_of, start
+
+    import dem.spatial_order
+    from dem.nscd import nscd_step
+
+    rows = []
+    for count in sizes:
+        case = scale_case("widened", count)
+        scene, detector = start(case)
+        for _ in range(steps - 1):
+            nscd_step(scene, detector, parameters_of(case))
+        # The last step's first solver call, warm-started as in a run, rows in Morton order.
+        saved = dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.relabelled_sweeps
+        warm = []
+        try:
+            dem.spatial_order.SPATIAL_ORDER_ROWS = 0
+            dem.spatial_order.relabelled_sweeps = spy_on(saved[1], warm)
+            nscd_step(scene, detector, parameters_of(case))
+        finally:
+            dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.relabelled_sweeps = saved
+        for k in tiles:
+            solve = warm[0] if k == 0 else captured_solve(tiled_scene(scene, k), case)
+            common, order = solve[0], solve[1]
+            assert order is None  # the default sweep order: the rows' own
+            for row in time_variants(common, repeats):
+                rows.append({"deposited N": count, "solve": f"step {steps}, warm" if k == 0
+                             else f"tiled {k} × {k}, cold",
+                             "N": scene.bodies.count * max(k, 1) ** 2, **row})  # fmt: skip
+                print(rows[-1], flush=True)
+    return rows
+
+
+def time_variants(common: tuple, repeats: int) -> list[dict]:
+    """Each of :func:`kernel_variants` of the captured solve ``common`` for PROBE_SWEEPS
+    sweeps from copies of the same inputs, alternating within each of ``repeats`` rounds:
+    a row a variant (ns CPU and wall a contact-sweep, medians; bitwise its order's
+    standard layout at the end)."""
+    variants = kernel_variants(common)
+    times = {key: ([], []) for key in variants}
+    ends = {}
+    n = common[0].size
+    work = n * PROBE_SWEEPS  # contact-sweeps a call
+    for _ in range(repeats):
+        for key, (arrays, call) in variants.items():
+            trial = tuple(a.copy() if m in MUTABLE else a for m, a in enumerate(arrays))
+            wall, cpu = time.perf_counter(), time.process_time()
+            done, _ = call(trial, PROBE_SWEEPS)
+            times[key][1].append(time.perf_counter() - wall)
+            times[key][0].append(time.process_time() - cpu)
+            assert done == PROBE_SWEEPS
+            ends[key] = [trial[m] for m in MUTABLE]
+    rows = []
+    for key in variants:
+        twin = ("table", "in place") if key[0] == "table" else ("Morton", "relabelled")
+        rows.append({
+            "solved": n, "order": key[0], "layout": key[1],
+            "ns CPU/contact-sweep (median)": float(np.median(times[key][0])) / work * 1e9,
+            "ns wall": float(np.median(times[key][1])) / work * 1e9,
+            "bitwise its order's standard": all(
+                np.array_equal(a, b) for a, b in zip(ends[key], ends[twin], strict=True)
+            ),
+        })  # fmt: skip
+    return rows
+
+
 ROW_KEYS = ("N", "spatial order rows", "steps", "setup wall [s]",
             "max violation [m/s]", "wall/step median [s]",
             "CPU/step median [s]",
@@ -337,8 +484,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--replay", type=int, nargs="*", default=None, metavar="K",
                         help="deposit --sizes[0] for --steps, time one fixed-sweep step of "
                              "its bed tiled K × K (table and spatial order)")  # fmt: skip
+    parser.add_argument("--kernel", type=int, nargs="*", default=None, metavar="K",
+                        help="deposit each of --sizes for --steps, capture its last step's "
+                             "solve (K = 0) or one of its bed tiled K × K, time the sweeps "
+                             "alone: table/Morton order × standard/compact layout")  # fmt: skip
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.kernel is not None:
+        rows = kernel_replay(args.sizes, args.steps, args.kernel or [0, 1, 3], args.repeats)
+        with open("/proc/loadavg") as file:
+            load = " ".join(file.read().split()[:3])
+        text = "\n".join([
+            f"## Sweep layouts, `bench_scale.py --kernel {' '.join(map(str, args.kernel))} "
+            f"--sizes {' '.join(map(str, args.sizes))} --steps {args.steps}`", "",
+            f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC; {machine()}; load average at the end "
+            f"{load}; {PROBE_SWEEPS} sweeps a call, medians of "
+            f"{args.repeats}, the variants alternating.", "",
+            markdown_table(rows), "",
+        ])  # fmt: skip
+        (args.out / "scale_kernel.md").write_text(text, encoding="utf-8")
+        print(text)
+        return 0
     if args.probe or args.replay is not None:
         if args.probe:
             rows = probe(args.sizes, args.repeats)

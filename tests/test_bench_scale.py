@@ -87,3 +87,19 @@ def test_the_probe_times_both_orders_on_the_same_contacts():
         assert first["rows"] == "table" and second["rows"].startswith("Morton")
         assert first["solved"] == second["solved"] > 216  # both solve the same table
         assert first["ns CPU/contact-sweep (median)"] > 0.0
+
+
+def test_the_kernel_replay_times_four_variants_that_agree_bitwise_within_an_order():
+    import bench_scale
+
+    rows = bench_scale.kernel_replay([400], 20, [0, 1], repeats=1)
+    assert len(rows) == 2 * 4  # the warm solve and the 1 × 1 cold one; 4 variants each
+    assert {(r["order"], r["layout"]) for r in rows} == {
+        ("table", "in place"), ("table", "compact"), ("Morton", "relabelled"),
+        ("Morton", "compact"),
+    }  # fmt: skip
+    for row in rows:
+        assert row["solved"] > 100 and row["ns CPU/contact-sweep (median)"] > 0.0
+        # The compact layout sweeps the same contacts in the same order with the same
+        # arithmetic as the standard arrays: the end states are equal, not close.
+        assert row["bitwise its order's standard"]

@@ -4,8 +4,8 @@ numba compiles a kernel at its first call for each set of argument types and, wi
 ``cache=True`` (dem/_config.py), writes the machine code to ``NUMBA_CACHE_DIR``; later
 processes load it instead of compiling. :func:`warm_up` makes those first calls, in 2D
 and 3D, with a velocity- and a force-driven punch, serial and parallel (slab) sweeps —
-the sweep options too — and the FCLIB solver, so that the first real run loads every
-kernel from the cache.
+the sweep options too —, the large solves' compact sweeps and the FCLIB solver, so that
+the first real run loads every kernel from the cache.
 
 This is the one module under ``dem/_kernels`` that drives the Python layer (it needs
 scenes to call the kernels as a run calls them); nothing imports it but the set-up.
@@ -57,7 +57,7 @@ def _tiny_scene(dim: int, drive: int):
 def warm_up() -> float:
     """Call every kernel once (compiling it, or loading it from numba's cache); returns the
     seconds it took."""
-    from dem import nsgs, parallel_sweep
+    from dem import nsgs, parallel_sweep, spatial_order
     from dem.detection import Detector
     from dem.nscd import NscdParameters, nscd_step
     from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
@@ -66,6 +66,7 @@ def warm_up() -> float:
     # The tiny scenes are far under the slab sweep's contacts a slab: let it cut them into
     # slabs here, so that its kernels (partition, gathers, the parallel sweep) compile too.
     min_slab_contacts = parallel_sweep.MIN_SLAB_CONTACTS
+    spatial_rows = spatial_order.SPATIAL_ORDER_ROWS
     parallel_sweep.MIN_SLAB_CONTACTS = 1
     try:
         for dim in (2, 3):
@@ -90,8 +91,22 @@ def warm_up() -> float:
                 )  # fmt: skip
                 for _ in range(3):
                     nscd_step(scene, detector, options)
+        # Large solves (SPATIAL_ORDER_ROWS and up) sweep the Morton order over the compact
+        # copies (dem/_kernels/compact_sweep.py): the threshold lifted so the tiny scenes
+        # take that path, with ω = 1 (None) and a relaxation, plain and symmetric.
+        spatial_order.SPATIAL_ORDER_ROWS = 0
+        for dim in (2, 3):
+            for relaxation, symmetric in ((1.0, False), (1.2, True)):
+                scene = _tiny_scene(dim, DRIVE_VELOCITY)
+                detector = Detector(dim, scene.box, 1e-4, 5e-4)
+                options = NscdParameters(
+                    dt=1e-3, alert_distance=1e-4, symmetric=symmetric, relaxation=relaxation
+                )
+                for _ in range(3):
+                    nscd_step(scene, detector, options)
     finally:
         parallel_sweep.MIN_SLAB_CONTACTS = min_slab_contacts
+        spatial_order.SPATIAL_ORDER_ROWS = spatial_rows
     nsgs.warm_up()
     return time.perf_counter() - started
 
