@@ -16,7 +16,7 @@ at the cap (``mechanics.max_iterations``) and unconverged, the largest law viola
 wall and CPU time, the bed's height at the end; and its **accuracy** against a
 tight-tolerance reference on common states: at a few steps of the baseline run the state
 is saved, each variant solves the next step from it, and the velocities are compared with
-those of a solve to tolerance 1e-9 (from the same state, table order). The error is
+those of a solve to tolerance 1e-7 (from the same state, table order). The error is
 reported as the position error it leaves in one step, max |v − v_ref| Δt / R_min (rms
 beside). ``--scene punch_3d`` runs the same on the deposition of ``punch_3d``, ``--scene
 punch_2d`` on the flagship's punching from its committed bed (heat off, punch driven).
@@ -43,6 +43,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from common import append_results, machine, markdown_table  # noqa: E402
 
 from cases import CASES_DIR, load_case  # noqa: E402
+from dem import active_set  # noqa: E402
 from dem.build import build_scene, surface_under  # noqa: E402
 from dem.detection import Detector  # noqa: E402
 from dem.nscd import NscdParameters, nscd_step  # noqa: E402
@@ -69,6 +70,16 @@ VARIANTS = {
     "upward+parallel": {"sweep_order": "upward", "parallel": True},
     "tolerance 3e-4": {"tolerance": 3e-4},
     "symmetric, tolerance 3e-4": {"symmetric": True, "tolerance": 3e-4},
+    # The active-set finisher (dem/active_set.py): k Gauss–Seidel sweeps between
+    # corrections of at most m CG iterations.
+    **{
+        f"active_set k{k} m{m}": {
+            "finisher": "active_set",
+            "finisher_sweeps": k,
+            "finisher_iterations": m,
+        }
+        for k, m in ((5, 10), (10, 5), (10, 10), (10, 20), (20, 10), (20, 30), (40, 20))
+    },  # fmt: skip
 }
 #: What `demfem bench` runs (the others by --variants).
 DEFAULT_VARIANTS = ("baseline", "upward", "symmetric", "omega 1.3", "tolerance 3e-4")
@@ -161,6 +172,8 @@ def deposit(
     converged = np.zeros(steps, dtype=bool)
     violation = np.zeros(steps)
     solved = np.zeros(steps, dtype=np.int64)
+    corrections = np.zeros(steps, dtype=np.int64)
+    solve_cpu = 0.0
     states = {}
     wall, cpu = time.perf_counter(), time.process_time()
     for k in range(steps):
@@ -171,6 +184,8 @@ def deposit(
         converged[k] = report.converged
         violation[k] = report.violation
         solved[k] = report.solved
+        corrections[k] = report.correction_iterations
+        solve_cpu += report.sweep_cpu_time
         if progress and (k + 1) % progress == 0:
             print(f"  step {k + 1}: {iterations[: k + 1].mean():.0f} sweeps a step so far, "
                   f"{report.solved} solved", flush=True)  # fmt: skip
@@ -180,8 +195,61 @@ def deposit(
     return {
         "iterations": iterations, "converged": converged, "violation": violation,
         "solved": solved, "states": states, "wall": wall, "cpu": cpu, "top": top,
-        "speed": speed,
+        "speed": speed, "corrections": corrections, "solve_cpu": solve_cpu,
     }  # fmt: skip
+
+
+def lockstep(
+    case, variants: dict, steps: int, keep: tuple[int, ...] = (), progress: int = 0
+) -> dict:
+    """Every variant from the same states: the first variant deposits the bed, and before
+    each of its steps every other variant solves that step from a copy of the same state
+    (the chaos of a deposition otherwise sends each variant's bed its own way, and single
+    runs do not resolve differences of a few tens of per cent: docs/performance.md).
+    Per variant, per step: sweeps, corrections, convergence, violation, solve CPU, and
+    the CPU of its steps; copies of the states before the steps in ``keep``."""
+    scene, detector = start(case)
+    names = list(variants)
+    params = {name: parameters_of(case, **variants[name]) for name in names}
+    runs = {
+        name: {
+            "iterations": np.zeros(steps, dtype=np.int64),
+            "corrections": np.zeros(steps, dtype=np.int64),
+            "converged": np.zeros(steps, dtype=bool),
+            "violation": np.zeros(steps),
+            "solve_cpu": 0.0,
+            "wall": 0.0,
+            "cpu": 0.0,
+            "states": {},
+        }  # fmt: skip
+        for name in names
+    }
+    for k in range(steps):
+        if k in keep:
+            runs[names[0]]["states"][k] = copy.deepcopy((scene, detector))
+        for name in names[1:] + names[:1]:  # the first variant last: it moves the state
+            if name == names[0]:
+                target = (scene, detector)
+            else:
+                target = copy.deepcopy((scene, detector))
+            wall, cpu = time.perf_counter(), time.process_time()
+            report = nscd_step(*target, params[name])
+            run = runs[name]
+            run["wall"] += time.perf_counter() - wall
+            run["cpu"] += time.process_time() - cpu
+            run["iterations"][k] = report.iterations
+            run["corrections"][k] = report.correction_iterations
+            run["converged"][k] = report.converged
+            run["violation"][k] = report.violation
+            run["solve_cpu"] += report.sweep_cpu_time
+        if progress and (k + 1) % progress == 0:
+            print(f"  step {k + 1}: " + ", ".join(
+                f"{name} {runs[name]['iterations'][: k + 1].mean():.0f}" for name in names
+            ), flush=True)  # fmt: skip
+    top = float(np.max(scene.bodies.position[:, -1] + scene.bodies.radius))
+    for run in runs.values():
+        run["top"] = top
+    return runs
 
 
 def step_from(state, params: NscdParameters) -> tuple[np.ndarray, int]:
@@ -192,16 +260,20 @@ def step_from(state, params: NscdParameters) -> tuple[np.ndarray, int]:
 
 
 def accuracy(states: dict, case, variants: dict) -> dict:
-    """Per variant: the largest and the rms one-step position error (in radii) against the
-    tight reference, over the saved states, and the sweeps those steps took."""
+    """Per variant: the largest, the rms, the median and the trimmed rms (the rms of the
+    particles below the 99th percentile of the baseline's error, each state apart: a few
+    particles with non-unique contacts dominate the rms and the max, the same for every
+    variant) one-step position error (in radii) against the tight reference, over the
+    saved states, and the sweeps those steps took."""
     reference = parameters_of(case, tolerance=REFERENCE_TOLERANCE, max_iterations=REFERENCE_CAP)
     dt = reference.dt
     radius = case.particles.radius_min
     references = {k: step_from(state, reference) for k, state in states.items()}
     result = {}
+    kept = {}  # state → the particles below the first variant's 99th percentile
     for name, overrides in variants.items():
         params = parameters_of(case, **overrides)
-        worst, squares, count, sweeps = 0.0, 0.0, 0, []
+        worst, squares, count, sweeps, errors, trimmed = 0.0, 0.0, 0, [], [], []
         for k, state in states.items():
             velocity, taken = step_from(state, params)
             error = np.linalg.norm(velocity - references[k][0], axis=1) * dt / radius
@@ -209,7 +281,16 @@ def accuracy(states: dict, case, variants: dict) -> dict:
             squares += float(np.sum(error**2))
             count += error.size
             sweeps.append(taken)
-        result[name] = (worst, math.sqrt(squares / max(count, 1)), sweeps)
+            errors.append(error)
+            if k not in kept:
+                kept[k] = error < np.percentile(error, 99)
+            trimmed.append(error[kept[k]])
+        every = np.concatenate(errors) if errors else np.zeros(1)
+        below = np.concatenate(trimmed) if trimmed else np.zeros(1)
+        result[name] = (
+            worst, math.sqrt(squares / max(count, 1)), sweeps, float(np.median(every)),
+            float(np.sqrt(np.mean(below**2))) if below.size else 0.0,
+        )  # fmt: skip
     result["reference sweeps"] = [references[k][1] for k in states]
     return result
 
@@ -226,6 +307,10 @@ def main(argv: list[str] | None = None) -> int:
                              "scene's own)")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("bench-results/deep_bed"))
     parser.add_argument("--record", action="store_true", help="append to benchmarks/RESULTS.md")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="every variant solves every step from the first variant's state "
+                             "(instead of depositing its own bed)")  # fmt: skip
+    parser.add_argument("--progress", type=int, default=0, help="print every this many steps")
     args = parser.parse_args(argv)
     builder, steps = SCENES[args.scene]
     if builder is None:
@@ -250,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # Compile (or load) the kernels apart from the timings: two steps of every variant.
     compile_started = time.perf_counter()
+    active_set.warm_up()  # the finisher's kernels: two steps need not reach a correction
     for overrides in variants.values():
         deposit(case, parameters_of(case, **overrides), 2)
     compile_time = time.perf_counter() - compile_started
@@ -259,16 +345,27 @@ def main(argv: list[str] | None = None) -> int:
     keep = tuple(range(0, steps, 10))
     rows, runs = [], {}
     cap = parameters_of(case).max_iterations
+    if args.lockstep:
+        runs = lockstep(case, variants, steps, keep, args.progress)
     for name, overrides in variants.items():
-        run = deposit(case, parameters_of(case, **overrides), steps, keep if not runs else ())
-        runs[name] = run
+        if not args.lockstep:
+            runs[name] = deposit(
+                case, parameters_of(case, **overrides), steps, keep if not runs else (),
+                args.progress,
+            )  # fmt: skip
+        run = runs[name]
         sweeps = run["iterations"]
         print(f"{name}: mean {sweeps.mean():.0f} sweeps a step, {run['wall']:.1f} s", flush=True)
+        cg = run["corrections"]
         rows.append({
             "variant": name,
             "sweeps/step mean": float(sweeps.mean()),
             "p95": float(np.percentile(sweeps, 95)),
             "at cap": int(np.count_nonzero(sweeps >= cap)),
+            "GS/step": float((sweeps - cg).mean()),
+            "GS p95": float(np.percentile(sweeps - cg, 95)),
+            "CG/step": float(cg.mean()),
+            "solve CPU [s]": run["solve_cpu"],
             "unconverged": int(np.count_nonzero(~run["converged"])),
             "max violation [m/s]": float(run["violation"].max()),
             "bed top [m]": run["top"],
@@ -281,9 +378,11 @@ def main(argv: list[str] | None = None) -> int:
     states = {k: first["states"][k] for k in keep}
     errors = accuracy(states, case, variants)
     for row in rows:
-        worst, rms, sweeps = errors[row["variant"]]
+        worst, rms, sweeps, median, trimmed = errors[row["variant"]]
         row["1-step error max [R]"] = worst
         row["rms [R]"] = rms
+        row["median [R]"] = median
+        row["rms < p99 [R]"] = trimmed
         row["sweeps of those steps"] = " ".join(str(s) for s in sweeps)
     table = markdown_table(rows)
     memory = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -294,7 +393,15 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC; {machine()}; load average {' '.join(load)}; "
         f"one run each, side by side in one process; compile {compile_time:.1f} s apart; "
-        f"peak memory {memory:.0f} MB. Cap {cap} sweeps a step (all solves of a step together). "
+        f"peak memory {memory:.0f} MB. "
+        + (
+            "Lockstep: every variant solves every step from the first one's state; wall and "
+            "CPU are those of the variant's steps. "
+            if args.lockstep
+            else ""
+        )
+        + f"Cap {cap} sweeps a step (all solves of a step together; "
+        f"a CG iteration of the finisher counts as one: sweeps = GS + CG). "
         f"Accuracy: one step from the first variant's states before steps {keep} (the dearest "
         f"of every tenth), against "
         f"tolerance {REFERENCE_TOLERANCE:g} (reference sweeps {errors['reference sweeps']}).",

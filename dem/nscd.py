@@ -66,7 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dem import parallel_sweep, spatial_order
+from dem import active_set, parallel_sweep, spatial_order
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL, CandidateTable
@@ -120,6 +120,12 @@ class NscdParameters:
     parallel : sweep the contacts by slabs of the bed in parallel (dem/parallel_sweep.py):
         Gauss–Seidel in slab order, bitwise the same on any number of threads; below 50 000
         solved contacts the serial sweep
+    finisher : one of :data:`dem.active_set.FINISHERS`: "none" (Gauss–Seidel alone) or
+        "active_set" (every ``finisher_sweeps`` unconverged sweeps, a CG correction on the
+        active set of at most ``finisher_iterations`` iterations, each counted as a sweep
+        against ``max_iterations``; dem/active_set.py)
+    finisher_sweeps : Gauss–Seidel sweeps between two corrections, >= 1
+    finisher_iterations : CG iterations a correction, at most, >= 1
     """
 
     dt: float
@@ -133,6 +139,9 @@ class NscdParameters:
     symmetric: bool = False
     relaxation: float = 1.0
     parallel: bool = False
+    finisher: str = "none"
+    finisher_sweeps: int = 20
+    finisher_iterations: int = 30
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
@@ -153,6 +162,16 @@ class NscdParameters:
             )
         if not 0.0 < self.relaxation < 2.0:
             raise InputError("mechanics.relaxation", self.relaxation, "must be in (0, 2)")
+        if self.finisher not in active_set.FINISHERS:
+            raise InputError(
+                "mechanics.finisher", self.finisher, f"must be one of {list(active_set.FINISHERS)}"
+            )
+        if self.finisher_sweeps < 1:
+            raise InputError("mechanics.finisher_sweeps", self.finisher_sweeps, "must be >= 1")
+        if self.finisher_iterations < 1:
+            raise InputError(
+                "mechanics.finisher_iterations", self.finisher_iterations, "must be >= 1"
+            )
 
 
 @dataclass(frozen=True)
@@ -162,7 +181,8 @@ class StepReport:
     Attributes
     ----------
     iterations : NSGS sweeps of the step, over all its solver calls (active-set rounds and
-        detections with a widened skin), at most ``max_iterations``
+        detections with a widened skin), at most ``max_iterations``; with a finisher, the
+        sweep-equivalents of its corrections included (``correction_iterations``)
     residual : relative change of the impulses over the last sweep (inf when the step's
         sweep budget was spent before its last solve could sweep)
     converged : residual ≤ tolerance within the step's budget of ``max_iterations`` sweeps
@@ -189,6 +209,10 @@ class StepReport:
         with ``iterations`` and ``solved`` it gives the cost of a contact-sweep, measured
         from outside the kernel (benchmarks/bench_nscd.py)
     sweep_cpu_time : the process's CPU time [s] over the same calls (all threads)
+    correction_iterations : the part of ``iterations`` the finisher's corrections spent (CG
+        iterations and their passes over the contacts, each one sweep-equivalent:
+        dem/active_set.py; 0 without a finisher): the Gauss–Seidel sweeps are
+        ``iterations − correction_iterations``
     """
 
     iterations: int
@@ -206,6 +230,7 @@ class StepReport:
     violation: float = 0.0
     sweep_time: float = 0.0
     sweep_cpu_time: float = 0.0
+    correction_iterations: int = 0
 
 
 def punch_drive_velocity(scene: Scene, dt: float) -> float:
@@ -279,7 +304,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     # All the solves of the step share one budget of max_iterations sweeps.
     previous_table = scene.candidates
     widened_skin = 0.0
-    iterations = 0
+    iterations = corrections = 0
     sweep_time = sweep_cpu_time = 0.0
     for detection_round in range(1, MAX_DETECTION_ROUNDS + 1):
         table = detector.update(bodies, scene.walls, punch, table=previous_table)
@@ -289,6 +314,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
             params.max_iterations - iterations,
         )  # fmt: skip
         iterations += solution.iterations
+        corrections += solution.corrections
         sweep_time += solution.sweep_time
         sweep_cpu_time += solution.sweep_cpu_time
         travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
@@ -335,6 +361,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
         violation=solution.violation,
         sweep_time=sweep_time,
         sweep_cpu_time=sweep_cpu_time,
+        correction_iterations=int(corrections),
     )
 
 
@@ -356,6 +383,7 @@ class _Solution:
     pending: bool  # candidates closed by the solved velocities were left out (rounds spent)
     sweep_time: float = 0.0  # wall [s] in the sweep kernel
     sweep_cpu_time: float = 0.0  # process CPU [s] in the sweep kernel
+    corrections: int = 0  # sweep-equivalents of the finisher's corrections (in iterations)
 
 
 def _solve(
@@ -421,6 +449,7 @@ def _solve(
     # solved velocities close, and the sweeps resume (rarely more than one round).
     iterations, residual, rounds, pending = 0, 0.0, 0, False
     sweep_time = sweep_cpu_time = 0.0
+    corrections = 0
     rows = spatial_order.spatial_rows(np.flatnonzero(solved), table.kind, table.point)
     warm = rows
     end_u_n = np.empty(n_all)
@@ -436,11 +465,16 @@ def _solve(
             )  # fmt: skip
         sub_status[:] = table.status[rows]
         wall, cpu = time.perf_counter(), time.process_time()
-        sweeps, residual = _sweeps(
+        sweep_arguments = (
             params, scene, table, rows, arguments, w_n, w_t, shift, friction, inv_mass,
             inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, sub_impulse, sub_status,
-            budget - iterations,
         )  # fmt: skip
+        if params.finisher != "none":
+            finished = _finish(sweep_arguments, budget - iterations)
+            sweeps, residual = finished.sweeps + finished.corrections, finished.residual
+            corrections += finished.corrections
+        else:
+            sweeps, residual = _sweeps(*sweep_arguments, budget - iterations)
         sweep_time += time.perf_counter() - wall
         sweep_cpu_time += time.process_time() - cpu
         iterations += sweeps
@@ -473,6 +507,26 @@ def _solve(
     return _Solution(
         velocity, spin, punch_velocity, impulse, status, solved, end_u_n, frame,
         int(iterations), float(residual), violation, pending, sweep_time, sweep_cpu_time,
+        int(corrections),
+    )  # fmt: skip
+
+
+def _finish(sweep_arguments: tuple, budget: int) -> active_set.Finished:
+    """The solve's sweeps in chunks with the active-set corrections between them
+    (:func:`dem.active_set.solve`) over the rows of ``sweep_arguments`` (:func:`_sweeps`'
+    arguments but the budget)."""
+    (params, scene, _, rows, arguments, w_n, w_t, shift, friction, inv_mass, inv_inertia,
+     punch_inv_mass, velocity, spin, punch_velocity, sub_impulse, sub_status) = sweep_arguments  # fmt: skip
+    kind, candidate, antagonist, frame = arguments
+    radius = scene.bodies.radius
+    problem = active_set.FaceProblem(
+        kind, candidate, antagonist, frame, radius, inv_mass, inv_inertia, punch_inv_mass,
+        w_n[rows], w_t[rows], shift[rows], friction[rows], velocity, spin,
+        punch_velocity, sub_impulse, sub_status,
+    )  # fmt: skip
+    return active_set.solve(
+        lambda chunk: _sweeps(*sweep_arguments, chunk), problem, params.tolerance, budget,
+        params.finisher_sweeps, params.finisher_iterations,
     )  # fmt: skip
 
 

@@ -1,0 +1,196 @@
+"""The active-set finisher between Gauss–Seidel sweeps (dem/active_set.py,
+dem/_kernels/active_set.py): its matrix-free Delassus operator against the dense one, the
+exact impulses of a frictionless column, the same step as Gauss–Seidel alone, the per-step
+budget."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from mechanics_scenes import G, scene_of
+from test_nscd_kernel import contact_jacobian, random_problem
+from test_nscd_solver import frames_of, pile, settle
+
+from dem import active_set
+from dem._kernels import active_set as kernels
+from dem._kernels.codes import SPHERE_PUNCH, SPHERE_SPHERE, SPHERE_WALL
+from dem.detection import Detector
+from dem.errors import InputError
+from dem.nscd import NscdParameters, nscd_step
+
+
+def dense_delassus(dim, kind, candidate, antagonist, frame, radius, inv_mass, inv_inertia):
+    """W = G M⁻¹ Gᵀ built naively from every contact's Jacobian (test_nscd_kernel's twin)."""
+    count = radius.size
+    rot = 1 if dim == 2 else 3
+    G_rows = np.vstack(
+        [contact_jacobian(dim, a, kind, candidate, antagonist, frame, radius, count)
+         for a in range(kind.size)]
+    )  # fmt: skip
+    M_inv = np.concatenate([[inv_mass[b]] * dim + [inv_inertia[b]] * rot for b in range(count)])
+    return G_rows @ (M_inv[:, None] * G_rows.T)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_matrix_free_product_is_the_dense_delassus_operator(dim, seed):
+    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
+     punch_velocity, shift, friction, impulse) = random_problem(dim, seed)  # fmt: skip
+    # A velocity-driven punch is a fixed antagonist: its contacts move only the candidate.
+    frame, w_n, w_t = frames_of(dim, kind, candidate, antagonist, normal, radius, inv_mass,
+                                inv_inertia)  # fmt: skip
+    dense = dense_delassus(dim, kind, candidate, antagonist, frame, radius, inv_mass, inv_inertia)
+    rng = np.random.default_rng(seed)
+    n = kind.size
+    mask = (rng.uniform(size=(n, dim)) < 0.7).astype(np.float64)
+    mask[:, 1:] *= mask[:, :1]  # tangents only on contacts whose normal is on the face
+    x = rng.normal(size=(n, dim))
+    out = np.empty((n, dim))
+    kernels.delassus_product(
+        kind, candidate, antagonist, frame, radius, inv_mass, inv_inertia, 0.0, x, mask,
+        np.empty_like(velocity), np.empty_like(spin), np.empty(dim), out,
+    )  # fmt: skip
+    flat = mask.ravel()
+    expected = flat * (dense @ (flat * x.ravel()))
+    # Sums of a few dozen products of O(1/m) terms: round-off of a few ulps of the largest.
+    np.testing.assert_allclose(out.ravel(), expected, rtol=1e-12, atol=1e-12 * np.abs(dense).max())
+    # Its diagonal is the sweeps' Delassus diagonal (w_n, w_t, …) on every contact.
+    np.testing.assert_allclose(np.diag(dense)[0::dim], w_n, rtol=1e-12)
+    for c in range(1, dim):
+        np.testing.assert_allclose(np.diag(dense)[c::dim], w_t, rtol=1e-12)
+    assert np.any(kind == SPHERE_PUNCH)
+
+
+def column(count: int, radius: float = 1e-3):
+    """``count`` frictionless spheres stacked on the floor, touching, at rest."""
+    position = np.array([[0.005, 0.005, radius * (1 + 2 * k)] for k in range(count)])
+    return scene_of(position, radius, [0.01, 0.01, 2 * radius * count + 0.01], friction=0.0)
+
+
+def one_step(scene, **options):
+    params = NscdParameters(dt=1e-3, alert_distance=1e-4, **options)
+    detector = Detector(scene.dim, scene.box, 1e-4, 5e-4)
+    return nscd_step(scene, detector, params), params
+
+
+def test_a_frictionless_column_gets_its_exact_impulses_in_few_sweeps():
+    """The k-th contact from the top of a resting column carries the weight of the k
+    spheres above it over the step: r_k = k m g Δt (the velocities stay zero). Gauss–Seidel
+    moves that weight a contact a sweep and needs ~L² sweeps; the finisher's CG solves the
+    column's (tridiagonal) face in ~L iterations."""
+    count = 30
+    results = {}
+    for finisher in ("none", "active_set"):
+        scene = column(count)
+        report, params = one_step(scene, tolerance=1e-10, max_iterations=100_000, finisher=finisher)
+        assert report.converged
+        table = scene.candidates
+        loaded = table.impulse[:, 0] > 0.0
+        # A contact carries the spheres from its upper body up: the upper sphere of a pair,
+        # the bottom one (0) on the floor.
+        kind = table.kind[loaded]
+        upper = np.where(
+            kind == SPHERE_SPHERE,
+            np.maximum(table.candidate[loaded], table.antagonist[loaded]),
+            table.candidate[loaded],
+        )
+        assert np.count_nonzero(kind == SPHERE_WALL) == 1 and upper.min() == 0
+        exact = (count - upper) * scene.bodies.mass[0] * G * params.dt
+        results[finisher] = (report, table.impulse[loaded, 0], exact)
+        assert np.count_nonzero(loaded) == count
+    gs, finished = results["none"][0], results["active_set"][0]
+    assert gs.correction_iterations == 0 and finished.correction_iterations > 0
+    # The stopping rule bounds the last sweep's relative change (1e-10); Gauss–Seidel's
+    # contraction on a column of L contacts is about 1 − π²/(4L²) a sweep, so the error
+    # left is at most ~L²/2.5 ≈ 400 times that: 1e-7 relative covers both solvers.
+    for _, impulse, exact in results.values():
+        np.testing.assert_allclose(impulse, exact, rtol=1e-7)
+    # Far fewer sweep-equivalents (GS sweeps and CG iterations together): measured 4558
+    # sweeps against about 50 at tolerance 1e-8; a factor 10 leaves a wide margin.
+    assert finished.iterations * 10 < gs.iterations
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_finisher_solves_the_same_step_as_gauss_seidel_within_the_tolerance(dim):
+    tolerance = 1e-9
+    base = NscdParameters(dt=1e-3, tolerance=tolerance, max_iterations=50_000, alert_distance=1e-4)
+    scene = pile(dim, 40, seed=dim)
+    settle(scene, base, 40)  # a settled pile, so each step solves a network under load
+    results = {}
+    for finisher in ("none", "active_set"):
+        twin = copy.deepcopy(scene)
+        params = NscdParameters(**{**vars(base), "finisher": finisher, "finisher_sweeps": 5})
+        report = settle(twin, params, 1)[0]
+        assert report.converged
+        results[finisher] = (twin.bodies.velocity, report)
+    assert results["active_set"][1].correction_iterations > 0, "the finisher must have run"
+    # Two solves converged to e ≤ 1e-9 in the impulses: their velocities differ by the
+    # unresolved part, bounded by a few tolerances of the velocity scale g·Δt (as for the
+    # parallel sweep, test_nscd_solver.py).
+    scale = 9.81 * base.dt
+    difference = np.max(np.abs(results["active_set"][0] - results["none"][0]))
+    assert difference <= 100 * tolerance * scale
+
+
+def test_the_step_budget_counts_the_cg_iterations(monkeypatch):
+    """Each CG iteration (and each pass of a correction) is a sweep against the per-step
+    cap: GS sweeps + correction iterations = StepReport.iterations ≤ max_iterations."""
+    from dem._kernels import gauss_seidel
+
+    calls: list[int] = []
+    original = gauss_seidel.sweep_until_change
+
+    def counting(*arguments):
+        result = original(*arguments)
+        calls.append(result[0])
+        return result
+
+    monkeypatch.setattr(gauss_seidel, "sweep_until_change", counting)
+    cap = 40
+    params = NscdParameters(
+        dt=1e-3, tolerance=1e-12, max_iterations=cap, alert_distance=1e-4, finisher="active_set",
+        finisher_sweeps=5, finisher_iterations=10,
+    )  # fmt: skip
+    scene = pile(3, 30, seed=5)
+    detector = Detector(scene.dim, scene.box, 1e-4, 5e-4)
+    corrected = 0
+    for _ in range(20):
+        calls.clear()
+        report = nscd_step(scene, detector, params)
+        assert report.iterations == sum(calls) + report.correction_iterations <= cap
+        corrected += report.correction_iterations > 0
+        if report.iterations == cap:
+            assert not report.converged  # 1e-12 is not met within 40 sweep-equivalents
+    assert corrected > 0
+
+
+def test_finisher_none_is_gauss_seidel_alone_bitwise(monkeypatch):
+    """'none' never enters the finisher, whatever its other settings, and steps bitwise
+    like the parameters without them."""
+
+    def forbidden(*arguments, **keywords):
+        raise AssertionError("the finisher ran with finisher='none'")
+
+    monkeypatch.setattr(active_set, "solve", forbidden)
+    runs = []
+    for options in ({}, {"finisher": "none", "finisher_sweeps": 3, "finisher_iterations": 7}):
+        scene = pile(3, 30, seed=2)
+        params = NscdParameters(dt=1e-3, alert_distance=1e-4, **options)
+        reports = settle(scene, params, 15)
+        assert all(r.correction_iterations == 0 for r in reports)
+        runs.append((scene.bodies.position.copy(), scene.candidates.impulse.copy(),
+                     [r.iterations for r in reports]))  # fmt: skip
+    assert np.array_equal(runs[0][0], runs[1][0])
+    assert np.array_equal(runs[0][1], runs[1][1])
+    assert runs[0][2] == runs[1][2]
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("finisher", "newton"), ("finisher_sweeps", 0), ("finisher_iterations", 0)],
+)
+def test_bad_finisher_options_name_the_key(field, value):
+    with pytest.raises(InputError, match=f"mechanics.{field}"):
+        NscdParameters(dt=1e-3, **{field: value})
