@@ -390,8 +390,8 @@ def kernel_replay(sizes: list[int], steps: int, tiles: list[int], repeats: int) 
     after the steps tiled k × k (:func:`captured_solve`, cold impulses), captured and
     swept PROBE_SWEEPS times by each of :func:`kernel_variants`, from copies of the same
     inputs, the variants alternating within each of ``repeats`` rounds: ns CPU (wall) a
-    contact-sweep of the whole call (copies and packing included), medians; and whether
-    the variants sharing an order end bitwise equal."""
+    contact-sweep of the whole call (copies and packing included), medians; and how far
+    the variants sharing an order end apart."""
     from bench_deep_bed import parameters_of, start
 
     import dem.spatial_order
@@ -424,11 +424,17 @@ def kernel_replay(sizes: list[int], steps: int, tiles: list[int], repeats: int) 
     return rows
 
 
+def relative_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a − b| / max |b| (0 when both are 0)."""
+    scale = float(np.abs(b).max()) if b.size else 0.0
+    return float(np.abs(a - b).max()) / scale if scale > 0.0 else float(np.abs(a - b).max())
+
+
 def time_variants(common: tuple, repeats: int) -> list[dict]:
     """Each of :func:`kernel_variants` of the captured solve ``common`` for PROBE_SWEEPS
     sweeps from copies of the same inputs, alternating within each of ``repeats`` rounds:
-    a row a variant (ns CPU and wall a contact-sweep, medians; bitwise its order's
-    standard layout at the end)."""
+    a row a variant (ns CPU and wall a contact-sweep, medians; how far its impulses and
+    velocities end from its order's standard layout's, max |a − b| / max |b|)."""
     variants = kernel_variants(common)
     times = {key: ([], []) for key in variants}
     ends = {}
@@ -450,9 +456,10 @@ def time_variants(common: tuple, repeats: int) -> list[dict]:
             "solved": n, "order": key[0], "layout": key[1],
             "ns CPU/contact-sweep (median)": float(np.median(times[key][0])) / work * 1e9,
             "ns wall": float(np.median(times[key][1])) / work * 1e9,
-            "bitwise its order's standard": all(
-                np.array_equal(a, b) for a, b in zip(ends[key], ends[twin], strict=True)
+            "impulses: max rel. diff from its order's standard": relative_difference(
+                ends[key][3], ends[twin][3]
             ),
+            "velocities: max rel. diff": relative_difference(ends[key][0], ends[twin][0]),
         })  # fmt: skip
     return rows
 

@@ -89,7 +89,7 @@ def test_the_probe_times_both_orders_on_the_same_contacts():
         assert first["ns CPU/contact-sweep (median)"] > 0.0
 
 
-def test_the_kernel_replay_times_four_variants_that_agree_bitwise_within_an_order():
+def test_the_kernel_replay_times_four_variants_that_agree_within_an_order():
     import bench_scale
 
     rows = bench_scale.kernel_replay([400], 20, [0, 1], repeats=1)
@@ -100,6 +100,10 @@ def test_the_kernel_replay_times_four_variants_that_agree_bitwise_within_an_orde
     }  # fmt: skip
     for row in rows:
         assert row["solved"] > 100 and row["ns CPU/contact-sweep (median)"] > 0.0
-        # The compact layout sweeps the same contacts in the same order with the same
-        # arithmetic as the standard arrays: the end states are equal, not close.
-        assert row["bitwise its order's standard"]
+        # The compact layout sweeps the same contacts in the same order as the standard
+        # arrays; its products by 1/w for the divisions differ by an ulp an update, and
+        # 50 sweeps of a dense bed amplify that (a few contacts near the stick/slip edge
+        # may flip): 1e-6 is far below the solver tolerance 1e-4, far above the ulps.
+        assert row["impulses: max rel. diff from its order's standard"] < 1e-6
+        if row["layout"] in ("in place", "relabelled"):  # a variant against itself
+            assert row["impulses: max rel. diff from its order's standard"] == 0.0

@@ -76,8 +76,10 @@ def test_spatial_rows_keeps_the_table_order_below_the_threshold(monkeypatch):
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("ordered", [False, True])
-def test_relabelled_body_arrays_give_bitwise_the_sweeps_in_place(dim, ordered):
-    """Same arithmetic on the same values in the same order: equality is exact."""
+def test_relabelled_body_arrays_give_bitwise_the_sweeps_in_place(monkeypatch, dim, ordered):
+    """Same arithmetic on the same values in the same order: equality is exact (the
+    standard arrays over relabelled bodies: COMPACT_LAYOUT off)."""
+    monkeypatch.setattr(dem.spatial_order, "COMPACT_LAYOUT", False)
     (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
      punch_velocity, shift, friction, impulse) = random_problem(dim, seed=11 + dim)  # fmt: skip
     frame, w_n, w_t = frames_of(dim, kind, candidate, antagonist, normal, radius, inv_mass,
@@ -112,13 +114,13 @@ def test_relabelled_body_arrays_give_bitwise_the_sweeps_in_place(dim, ordered):
     ("ordered", "symmetric", "relaxation"),
     [(False, False, None), (True, False, None), (False, True, None), (True, True, 1.3)],
 )
-def test_the_compact_layout_gives_bitwise_the_standard_sweeps(monkeypatch, dim, ordered,
-                                                              symmetric, relaxation):  # fmt: skip
+def test_the_compact_sweeps_equal_the_standard_ones_to_rounding(monkeypatch, dim, ordered,
+                                                                symmetric, relaxation):  # fmt: skip
     """The compact copies (dem/_kernels/compact_sweep.py) against the standard kernel on
-    the bodies in place, from the same inputs: the same contact sequence and the same
-    operations in the same order — t2 = n × t1 formed by the formula build_frames stores
-    it with — so equality is exact, in 2D and 3D, with walls and a velocity-driven punch,
-    in the rows' order or an explicit one, symmetric and relaxed."""
+    the bodies in place, from the same inputs, in 2D and 3D, with walls and a
+    velocity-driven punch, in the rows' order or an explicit one, symmetric and relaxed:
+    the same contact sequence and the same law; only the products by the stored 1/w_n,
+    1/w_t (and the squared stick test) round differently from the divisions."""
     (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
      punch_velocity, shift, friction, impulse) = random_problem(dim, seed=21 + dim)  # fmt: skip
     frame, w_n, w_t = frames_of(dim, kind, candidate, antagonist, normal, radius, inv_mass,
@@ -136,19 +138,32 @@ def test_the_compact_layout_gives_bitwise_the_standard_sweeps(monkeypatch, dim, 
                   inv_mass, inv_inertia, 0.0, v, w, p, r, status)  # fmt: skip
         if compact:
             out = dem.spatial_order.relabelled_sweeps(common, order, symmetric, relaxation,
-                                                      1e-300, 25)  # fmt: skip
+                                                      1e-300, 4)  # fmt: skip
         else:
             out = gauss_seidel.sweep_until_change(*common, order, symmetric, relaxation,
-                                                  1e-300, 25)  # fmt: skip
-        results.append((out, v, w, p, r, status))
+                                                  1e-300, 4)  # fmt: skip
+        results.append((out, v, w, r, status))
     assert calls == [1]  # the compact kernel did the sweeps
-    (out_a, *arrays_a), (out_b, *arrays_b) = results
-    assert out_a == out_b and out_a[0] == 25
-    for a, b in zip(arrays_a, arrays_b, strict=True):
-        assert np.array_equal(a, b)
+    (out_a, v_a, w_a, r_a, s_a), (out_b, v_b, w_b, r_b, s_b) = results
+    assert out_a[0] == out_b[0] == 4
+    # An update rounds each of its ~30 operations to 2^-53 ≈ 1.1e-16 relative either way;
+    # 4 sweeps of 30 contacts chain ~100 updates through shared bodies: 1e-12 relative
+    # is that times ~100 of margin, and 1e-4 (the solver tolerance) is far away.
+    for a, b in ((v_a, v_b), (w_a, w_b), (r_a, r_b)):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+    # The statuses agree (the law's stick/slip test is on b, away from its edge here),
+    # except, relaxed, stick against slip for an impulse projected onto the cone's surface
+    # (where the projection puts it: the strict test |r_t| < μ r_n then decides by an ulp).
+    edge = s_a != s_b
+    if relaxation is None:
+        assert not edge.any()
+    assert set(s_a[edge]) | set(s_b[edge]) <= {1, 2}
+    norm_t = np.linalg.norm(r_b[:, 1:], axis=1)
+    assert np.all(np.abs(norm_t - friction * r_b[:, 0])[edge] <= 1e-12 * r_b[edge, 0])
+    assert not np.array_equal(r_a, r_b)  # the roundings did differ (the test can fail)
     # Every status occurs and the impulses moved: the test exercises the whole law.
-    assert set(np.unique(arrays_a[-1])) == {0, 1, 2} or dim == 2
-    assert not np.array_equal(arrays_a[3], impulse)
+    assert set(np.unique(s_b)) == {0, 1, 2} or dim == 2
+    assert not np.array_equal(r_b, impulse)
 
 
 def test_a_force_driven_punch_keeps_the_standard_kernel(monkeypatch):

@@ -28,7 +28,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from dem._config import JIT
 from dem._kernels.codes import (
@@ -52,6 +55,40 @@ __all__ = [
 #: The antagonist column of ``index`` for a contact with a wall, and with the punch.
 WALL = -1
 PUNCH = -2
+
+#: The sweep asks the memory for the bodies of the contact this many places ahead (their
+#: rows are known from ``index``, the hardware cannot guess them): on the 10⁵ deposition's
+#: step-78 solve (270 612 contacts) 41.1 → 35.5 ns CPU a contact-sweep, 4 and 16 ahead
+#: 37.1 and 36.0 (bench_scale.py --kernel, 17 December).
+PREFETCH_AHEAD = 8
+
+
+@intrinsic
+def _prefetch(typingctx, array, row):
+    """Hint the cache to fetch ``array[row, 0]`` (llvm.prefetch: read, high locality,
+    data cache); no effect on the results."""
+
+    def codegen(context, builder, signature, args):
+        array_type, row_type = signature.args
+        view = context.make_array(array_type)(context, builder, args[0])
+        pointer = cgutils.get_item_pointer2(
+            context, builder, data=view.data, shape=cgutils.unpack_tuple(builder, view.shape),
+            strides=cgutils.unpack_tuple(builder, view.strides), layout=array_type.layout,
+            inds=[context.cast(builder, args[1], row_type, types.intp),
+                  context.get_constant(types.intp, 0)],
+            wraparound=False, boundscheck=False,
+        )  # fmt: skip
+        byte = ir.IntType(8).as_pointer()
+        word = ir.IntType(32)
+        function = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [byte, word, word, word]),
+            "llvm.prefetch.p0i8",
+        )  # fmt: skip
+        builder.call(function, [builder.bitcast(pointer, byte), ir.Constant(word, 0),
+                                ir.Constant(word, 3), ir.Constant(word, 1)])  # fmt: skip
+        return context.get_dummy_value()
+
+    return types.void(array, row), codegen
 
 
 @njit(**JIT)
@@ -88,10 +125,10 @@ def pack_contacts(
             for axis in range(dim):
                 record[s, column] = frame[alpha, row, axis]
                 column += 1
-        record[s, column] = w_n[alpha]
-        record[s, column + 1] = w_t[alpha]
-        record[s, column + 2] = shift[alpha]
-        record[s, column + 3] = friction[alpha]
+        record[s, column] = shift[alpha]
+        record[s, column + 1] = friction[alpha]
+        record[s, column + 2] = 1.0 / w_n[alpha]
+        record[s, column + 3] = 1.0 / w_t[alpha]
         index[s, 0] = new_label[candidate[alpha]]
         k = kind[alpha]
         if k == SPHERE_SPHERE:
@@ -150,6 +187,11 @@ def _compact_sweep_3d(record, index, body, punch_velocity, impulse, status, back
     size = 0.0
     for s in range(n):
         alpha = n - 1 - s if backward else s
+        ahead = alpha - PREFETCH_AHEAD if backward else alpha + PREFETCH_AHEAD
+        if 0 <= ahead < n:
+            _prefetch(body, index[ahead, 0])
+            if index[ahead, 1] >= 0:
+                _prefetch(body, index[ahead, 1])
         i = index[alpha, 0]
         j = index[alpha, 1]
         nx, ny, nz = record[alpha, 0], record[alpha, 1], record[alpha, 2]
@@ -176,32 +218,31 @@ def _compact_sweep_3d(record, index, body, punch_velocity, impulse, status, back
         u_n = dvx * nx + dvy * ny + dvz * nz
         u_1 = dvx * ax + dvy * ay + dvz * az - (ox * bx + oy * by + oz * bz)
         u_2 = dvx * bx + dvy * by + dvz * bz + (ox * ax + oy * ay + oz * az)
-        wn = record[alpha, 6]
-        wt = record[alpha, 7]
         rn_old = impulse[alpha, 0]
         r1_old = impulse[alpha, 1]
         r2_old = impulse[alpha, 2]
-        b_n = u_n - wn * rn_old + record[alpha, 8]
-        b_1 = u_1 - wt * r1_old
-        b_2 = u_2 - wt * r2_old
-        mu = record[alpha, 9]
-        if b_n >= 0.0:
+        mu = record[alpha, 7]
+        # The exact local solution in increment form (module docstring): the unconstrained
+        # r = r_old − W⁻¹ (u + shift e_n), then the cone; no division, and no square root
+        # unless the contact slips.
+        rn = rn_old - (u_n + record[alpha, 6]) * record[alpha, 8]
+        if rn <= 0.0:
             rn = 0.0
             r1 = 0.0
             r2 = 0.0
             code = STATUS_NO_CONTACT
         else:
-            rn = -b_n / wn
             limit = mu * rn
-            norm_b = math.sqrt(b_1 * b_1 + b_2 * b_2)
-            if norm_b <= limit * wt:
-                r1 = -b_1 / wt
-                r2 = -b_2 / wt
+            inv_wt = record[alpha, 9]
+            r1 = r1_old - u_1 * inv_wt
+            r2 = r2_old - u_2 * inv_wt
+            stick = r1 * r1 + r2 * r2
+            if stick <= limit * limit:
                 code = STATUS_STICK
             else:
-                scale = -limit / norm_b
-                r1 = scale * b_1
-                r2 = scale * b_2
+                scale = limit / math.sqrt(stick)
+                r1 = scale * r1
+                r2 = scale * r2
                 code = STATUS_SLIP
         if relaxation is not None and relaxation != 1.0:
             rn, r1, r2, code = _project_cone_3d(
@@ -256,6 +297,11 @@ def _compact_sweep_2d(record, index, body, punch_velocity, impulse, status, back
     size = 0.0
     for s in range(n):
         alpha = n - 1 - s if backward else s
+        ahead = alpha - PREFETCH_AHEAD if backward else alpha + PREFETCH_AHEAD
+        if 0 <= ahead < n:
+            _prefetch(body, index[ahead, 0])
+            if index[ahead, 1] >= 0:
+                _prefetch(body, index[ahead, 1])
         i = index[alpha, 0]
         j = index[alpha, 1]
         nx = record[alpha, 0]
@@ -274,25 +320,21 @@ def _compact_sweep_2d(record, index, body, punch_velocity, impulse, status, back
             dvy -= punch_velocity[1]
         u_n = dvx * nx + dvy * ny
         u_t = -dvx * ny + dvy * nx - omega
-        wn = record[alpha, 2]
-        wt = record[alpha, 3]
         rn_old = impulse[alpha, 0]
         rt_old = impulse[alpha, 1]
-        b_n = u_n - wn * rn_old + record[alpha, 4]
-        b_t = u_t - wt * rt_old
-        mu = record[alpha, 5]
-        if b_n >= 0.0:
+        mu = record[alpha, 3]
+        rn = rn_old - (u_n + record[alpha, 2]) * record[alpha, 4]
+        if rn <= 0.0:
             rn = 0.0
             rt = 0.0
             code = STATUS_NO_CONTACT
         else:
-            rn = -b_n / wn
             limit = mu * rn
-            rt = -b_t / wt
+            rt = rt_old - u_t * record[alpha, 5]
             if abs(rt) <= limit:
                 code = STATUS_STICK
             else:
-                rt = -limit if b_t > 0.0 else limit
+                rt = limit if rt > 0.0 else -limit
                 code = STATUS_SLIP
         if relaxation is not None and relaxation != 1.0:
             rn, rt, code = _project_cone_2d(
