@@ -87,7 +87,8 @@ def run_one(scene_name: str, count: int, steps: int, wall_limit: float, out: Pat
     from dem.nscd import nscd_step
 
     record: dict = {"scene": scene_name, "N": count, "started": f"{datetime.now(UTC):%H:%M:%S}",
-                    "spatial order rows": dem.spatial_order.SPATIAL_ORDER_ROWS}  # fmt: skip
+                    "spatial order rows": dem.spatial_order.SPATIAL_ORDER_ROWS,
+                    "Morton": dem.spatial_order.MORTON_ORDER}  # fmt: skip
     path = out / f"scale_{scene_name}_{count}.json"
     record["rss after import [MB]"] = rss_mb()
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -374,6 +375,7 @@ def kernel_variants(common: tuple) -> dict:
                 return dem.spatial_order.relabelled_sweeps(arrays, None, False, None, -1.0, sweeps)
             finally:
                 dem.spatial_order.COMPACT_LAYOUT = True
+
         return call
 
     return {
@@ -464,7 +466,7 @@ def time_variants(common: tuple, repeats: int) -> list[dict]:
     return rows
 
 
-ROW_KEYS = ("N", "spatial order rows", "steps", "setup wall [s]",
+ROW_KEYS = ("N", "spatial order rows", "Morton", "steps", "setup wall [s]",
             "max violation [m/s]", "wall/step median [s]",
             "CPU/step median [s]",
             "CPU/step mean [s]", "sweeps/step mean", "sweeps p95", "at cap", "unconverged",
@@ -485,6 +487,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--spatial-rows", type=int, default=None,
                         help="dem.spatial_order.SPATIAL_ORDER_ROWS for the run")  # fmt: skip
+    parser.add_argument("--table-order", action="store_true",
+                        help="large solves in the table's order (compact copies still): "
+                             "dem.spatial_order.MORTON_ORDER off")  # fmt: skip
     parser.add_argument("--probe", action="store_true",
                         help="time the sweep alone on dense packings: numbering × row order")  # fmt: skip
     parser.add_argument("--repeats", type=int, default=3, help="steps timed a probe setting")
@@ -531,10 +536,12 @@ def main(argv: list[str] | None = None) -> int:
         (args.out / name).write_text(text, encoding="utf-8")
         print(text)
         return 0
-    if args.spatial_rows is not None:
+    if args.spatial_rows is not None or args.table_order:
         import dem.spatial_order
 
-        dem.spatial_order.SPATIAL_ORDER_ROWS = args.spatial_rows
+        if args.spatial_rows is not None:
+            dem.spatial_order.SPATIAL_ORDER_ROWS = args.spatial_rows
+        dem.spatial_order.MORTON_ORDER = not args.table_order
     if args.child is not None:
         run_one(args.scene, args.child, args.steps, args.wall_limit, args.out)
         return 0
@@ -546,6 +553,8 @@ def main(argv: list[str] | None = None) -> int:
                    "--out", str(args.out)]  # fmt: skip
         if args.spatial_rows is not None:
             command += ["--spatial-rows", str(args.spatial_rows)]
+        if args.table_order:
+            command.append("--table-order")
         subprocess.run(command, check=True)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         record = json.loads((args.out / f"scale_{args.scene}_{count}.json").read_text("utf-8"))

@@ -6,6 +6,10 @@ body arrays stored in the order the sweep first touches them (:func:`relabelled_
 a shuffled bed a contact-sweep cost 57 ns of CPU at 10³ spheres and 152 at 10⁵ in the
 table's order, 55 in this one (benchmarks/bench_scale.py --probe; docs/performance.md,
 "Scale"). The cause is the cache misses on the bodies, not the contact arrays' bandwidth.
+The sweeps of these solves run over the compact copies of :mod:`dem._kernels.compact_sweep`
+(113 B a 3D contact against 160, one record a body, the local law without divisions,
+the next bodies prefetched): the real 10⁵ step-78 solve 52.5 → 43.8 ns CPU a
+contact-sweep (bench_scale.py --kernel), the result the standard kernel's to rounding.
 """
 
 from __future__ import annotations
@@ -16,7 +20,13 @@ from dem._kernels import compact_sweep, gauss_seidel
 from dem._kernels import nscd as kernels
 from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE
 
-__all__ = ["COMPACT_LAYOUT", "SPATIAL_ORDER_ROWS", "relabelled_sweeps", "spatial_rows"]
+__all__ = [
+    "COMPACT_LAYOUT",
+    "MORTON_ORDER",
+    "SPATIAL_ORDER_ROWS",
+    "relabelled_sweeps",
+    "spatial_rows",
+]
 
 #: Solves of at least this many contacts sweep them in the Morton order of their contact
 #: points (:func:`spatial_rows`) instead of the table's (kind, candidate, antagonist)
@@ -30,17 +40,24 @@ __all__ = ["COMPACT_LAYOUT", "SPATIAL_ORDER_ROWS", "relabelled_sweeps", "spatial
 SPATIAL_ORDER_ROWS = 50_000
 
 #: The sweeps of :func:`relabelled_sweeps` over the compact copies of
-#: :mod:`dem._kernels.compact_sweep` (fewer bytes a contact; bitwise the same sweeps);
-#: False: the standard arrays (benchmarks/bench_scale.py compares both).
+#: :mod:`dem._kernels.compact_sweep` (fewer bytes a contact, no division: the standard
+#: sweeps' result to rounding); False: the standard arrays over relabelled bodies, bitwise
+#: the sweeps in place (benchmarks/bench_scale.py --kernel compares both).
 COMPACT_LAYOUT = True
+
+
+#: Solves of ``SPATIAL_ORDER_ROWS`` and up are swept in the Morton order; False: in the
+#: table's order, still over the compact copies (the order and the layout are separable;
+#: benchmarks/bench_scale.py --table-order measures the layout alone).
+MORTON_ORDER = True
 
 
 def spatial_rows(rows: np.ndarray, kind: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The solved ``rows`` (ascending table rows) in the order the sweeps visit them: the
-    table's own below ``SPATIAL_ORDER_ROWS``, else by kind, then by the Morton code of their
-    contact points ``point[rows]`` (ties in table order;
+    table's own below ``SPATIAL_ORDER_ROWS`` (or without ``MORTON_ORDER``), else by kind,
+    then by the Morton code of their contact points ``point[rows]`` (ties in table order;
     :func:`dem._kernels.nscd.spatial_order`)."""
-    if rows.size < SPATIAL_ORDER_ROWS:
+    if rows.size < SPATIAL_ORDER_ROWS or not MORTON_ORDER:
         return rows
     order = np.empty(rows.size, dtype=np.int64)
     kernels.spatial_order(kind[rows], np.ascontiguousarray(point[rows]), order)
@@ -58,12 +75,13 @@ def relabelled_sweeps(
     """The serial sweeps over copies of the body arrays in the order the sweep first
     touches the bodies (:func:`dem._kernels.nscd.first_touch_labels`: a first touch is the
     next entry, not a cache miss), velocities and spins copied back after: the same
-    arithmetic in the same order, bitwise the sweeps on the bodies in place.
+    arithmetic in the same order, bitwise the sweeps on the bodies in place (standard
+    arrays).
 
     With ``COMPACT_LAYOUT`` (and no force-driven punch contact) the copies are the compact
     ones of :mod:`dem._kernels.compact_sweep` (contacts in their sweep order, 113 B a 3D
-    contact against 160, one record a body), impulses and statuses copied back to their
-    rows; else the standard arrays with the bodies relabelled."""
+    contact against 160, one record a body; the result to rounding), impulses and
+    statuses copied back to their rows; else the standard arrays, bodies relabelled."""
     kind, candidate, antagonist = common[0], common[1], common[2]
     radius, inv_mass, inv_inertia = common[8], common[9], common[10]
     punch_inv_mass, velocity, spin = common[11], common[12], common[13]
@@ -104,9 +122,8 @@ def _compact_sweeps(
     budget: int,
 ) -> tuple[int, float]:
     """:func:`relabelled_sweeps` over the compact copies: the contacts packed in the order
-    the sweeps visit them (``order``, or the rows'), the bodies in ``labels``' order; the
-    same contact sequence and arithmetic as the standard kernel (t2 = n × t1 formed as
-    the frames are built), so bitwise its result."""
+    the sweeps visit them (``order``, or the rows'), the bodies in ``labels``' order: the
+    standard kernel's contact sequence and law, its result to rounding."""
     kind, candidate, antagonist, frame = common[0], common[1], common[2], common[3]
     velocity, spin, punch_velocity, impulse, status = common[12:17]
     n, dim = frame.shape[0], frame.shape[1]

@@ -1,8 +1,10 @@
 """The sweep's spatial order for large solves (dem/spatial_order.py, ``SPATIAL_ORDER_ROWS``): the
 Morton order of the contacts against a naive twin, the relabelled body arrays bitwise
-neutral, a spatially ordered step equal to the table-ordered one within the solver's
-tolerance (its impulses stored back in table order, so the warm start carries), and the
-flagship far below the threshold, so its steps are bitwise those of the table order."""
+neutral, the compact sweeps of those solves (dem/_kernels/compact_sweep.py) the standard
+kernel's to rounding (a force-driven punch keeps the standard kernel), a spatially
+ordered step equal to the table-ordered one within the solver's tolerance (its impulses
+stored back in table order, so the warm start carries), and the flagship far below the
+threshold, so its steps are bitwise those of the table order."""
 
 from __future__ import annotations
 

@@ -1,24 +1,38 @@
 """The Gauss–Seidel sweeps of large solves over a compact copy of the contacts and bodies.
 
-The same update as :func:`dem._kernels.gauss_seidel._sweep_3d` / ``_sweep_2d`` (their
-docstrings give the equations), the same arithmetic in the same order, over fewer bytes
-a contact: beyond the last-level cache a sweep is bound by the memory it streams
-(benchmarks/bench_scale.py --replay: the 10⁴ deposition tiled 3 × 3 cost +30 % a
-contact-sweep in either contact order). Per contact, in the order the sweep visits them:
+The update of :func:`dem._kernels.gauss_seidel._sweep_3d` / ``_sweep_2d`` (their
+docstrings give the equations) in the same contact sequence, over fewer bytes a contact
+and fewer slow operations. Per contact, in the order the sweep visits them:
 
-* ``record`` (n, 10) float64 in 3D: n (3), t1 (3), w_n, w_t, shift, μ — the second tangent
-  is formed in the kernel as t2 = n × t1, the formula :func:`dem._kernels.nscd._tangents`
-  builds it with, so the same rounding: bitwise the stored one; (n, 6) in 2D: n (2), w_n,
-  w_t, shift, μ (t = (−n_y, n_x), as in the standard kernel);
-* ``index`` (n, 2) int32: the candidate's and the antagonist's rows of ``body``; the kind
-  folded into the antagonist: ≥ 0 a particle (sphere–sphere), ``WALL`` a wall, ``PUNCH``
-  the (velocity-driven) punch;
+* ``record`` (n, 10) float64 in 3D: n (3), t1 (3), shift, μ, 1/w_n, 1/w_t — the second
+  tangent formed in the kernel as t2 = n × t1 by the formula
+  :func:`dem._kernels.nscd._tangents` builds it with (the same rounding); (n, 6) in 2D:
+  n (2), shift, μ, 1/w_n, 1/w_t (t = (−n_y, n_x));
+* ``index`` (n, 2) int32: the candidate's and the antagonist's rows of ``body``, the kind
+  folded into the antagonist: ≥ 0 a particle (sphere–sphere), ``WALL``, ``PUNCH`` (a
+  velocity-driven punch);
 * ``impulse`` (n, d) float64 and ``status`` (n,) int8, read and written.
 
 That is 80 + 8 + 24 + 1 = 113 B a 3D contact against the standard arrays' 160 (kind,
-candidate, antagonist and status int64, the 3 × 3 frame, w_n, w_t, shift, μ, impulse), and
-the body arrays interleaved, one record a particle (``body`` (m, 9) in 3D: v, ω, R, 1/m,
-1/I), so a particle is one or two cache lines instead of five arrays. Contacts with a
+candidate, antagonist and status int64, the 3 × 3 frame, w_n, w_t, shift, μ, impulse);
+the bodies interleaved, one record a particle (``body`` (m, 9) in 3D: v, ω, R, 1/m, 1/I;
+(m, 6) in 2D), in the order the sweep first touches them.
+
+**The local law in increment form.** With W = diag(w_n, w_t, w_t) the exact solution of
+u = b + W r under Coulomb's law is the projection of the unconstrained r* = r_old − W⁻¹
+(u + shift e_n) (b = u − W r_old + shift e_n): r_n = max(r*_n, 0); r_t = r*_t if
+|r*_t| ≤ μ r_n (stick) else μ r_n r*_t/|r*_t| (slip). Stored inverses turn the divisions
+into products and the stick test is squared, so a contact costs no division and a
+square root only when it slips; the result is the standard kernel's to rounding (an ulp
+or so an update, not bitwise: tests/test_contact_order.py). The bodies of the contact
+``PREFETCH_AHEAD`` places ahead are prefetched (their rows are in ``index``; the hardware
+cannot guess them).
+
+Measured (bench_scale.py --kernel, the real step-78 solves of the widened deposition,
+50 sweeps, 17 December): at 10⁵ spheres (270 612 contacts) 52.5 ns CPU a contact-sweep
+with the standard arrays over relabelled bodies, 43.8 compact. In scratch variants on
+the same solve the products for the divisions gave −17 %, the prefetch then −13 %, and
+forming t1 too (24 B less) +25 % (a square root and three divisions). Contacts with a
 force-driven punch (not a diagonal block) are not handled here: the caller keeps the
 standard kernel for a solve that has any.
 """

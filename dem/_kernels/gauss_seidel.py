@@ -31,7 +31,9 @@ CPU a contact-sweep against 23.4 ns for the old kernel; the index array and the
 relaxation code each took about half of the difference.
 
 **In parallel**: :mod:`dem._kernels.slab_sweep` runs these passes over slabs of the bed
-on several threads (:func:`dem.parallel_sweep.sweep`).
+on several threads (:func:`dem.parallel_sweep.sweep`). **Large solves** (serial, from
+``dem.spatial_order.SPATIAL_ORDER_ROWS`` contacts): :mod:`dem._kernels.compact_sweep`, the
+same update over a compact copy of the contacts and bodies.
 """
 
 from __future__ import annotations
