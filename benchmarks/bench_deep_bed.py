@@ -78,7 +78,17 @@ VARIANTS = {
             "finisher_sweeps": k,
             "finisher_iterations": m,
         }
-        for k, m in ((5, 10), (10, 5), (10, 10), (10, 20), (20, 10), (20, 30), (40, 20))
+        for k, m in ((5, 10), (10, 5), (10, 10), (10, 20), (20, 5), (20, 10), (20, 30), (40, 10))
+    },  # fmt: skip
+    # ... and at a looser tolerance, for the comparison at equal one-step error.
+    **{
+        f"active_set k20 m10, tolerance {tolerance:g}": {
+            "finisher": "active_set",
+            "finisher_sweeps": 20,
+            "finisher_iterations": 10,
+            "tolerance": tolerance,
+        }
+        for tolerance in (1.5e-4, 2e-4, 3e-4)
     },  # fmt: skip
 }
 #: What `demfem bench` runs (the others by --variants).

@@ -21,6 +21,7 @@ from cases.keys import (
 )
 
 __all__ = [
+    "FINISHERS",
     "SWEEP_ORDERS",
     "CompareSpec",
     "DetectionSpec",
@@ -33,6 +34,9 @@ __all__ = [
 #: The orders of ``mechanics.sweep_order``: a copy of ``dem.nscd.SWEEP_ORDERS`` (cases/
 #: imports nothing of dem; tests/test_cases.py ties the two).
 SWEEP_ORDERS = ("table", "upward", "downward")
+#: The finishers of ``mechanics.finisher``: a copy of ``dem.active_set.FINISHERS``
+#: (tests/test_active_set.py ties the two).
+FINISHERS = ("none", "active_set")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -92,6 +96,23 @@ class MechanicsSpec:
         doc="sweep the contacts by slabs of the bed in parallel: Gauss–Seidel in slab order,"
         " bitwise the same on any number of threads; below 50 000 solved contacts the serial"
         " sweep (two threads pay from about 10⁵ particles, on an otherwise idle machine)",
+    )
+    finisher: str = key(
+        "none", check=one_of(*FINISHERS),
+        doc="'active_set': every mechanics.finisher_sweeps unconverged Gauss–Seidel sweeps, a"
+        " conjugate-gradient correction of the impulses on the active set (normal impulses of"
+        " the loaded contacts, tangential ones of the sticking ones), kept only if the sweeps"
+        " after it converge faster; each CG iteration counts as a sweep against"
+        " max_iterations (dem/active_set.py; measured side by side from the same states,"
+        " benchmarks/bench_deep_bed.py --lockstep: 0.59–0.63 of Gauss–Seidel's sweeps a step"
+        " on the punching and the punch_3d deposition, at the same one-step error); 'none':"
+        " Gauss–Seidel alone",
+    )  # fmt: skip
+    finisher_sweeps: int = key(
+        20, check=positive, doc="Gauss–Seidel sweeps between two corrections of the finisher"
+    )
+    finisher_iterations: int = key(
+        10, check=positive, doc="conjugate-gradient iterations of a correction, at most"
     )
 
 

@@ -29,7 +29,9 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    table's order, 55 in this one; benchmarks/bench_scale.py --probe).
    ``max_iterations`` bounds the sweeps of the whole step: every solve of it (the
    active-set rounds of 6, the redone detections of 3) draws on one budget, and a step
-   that spends it before its last solve converges is reported unconverged.
+   that spends it before its last solve converges is reported unconverged. With
+   ``finisher="active_set"`` the sweeps come in chunks with CG corrections on the active
+   set between them (dem/active_set.py), each CG iteration a sweep of the budget.
 7. **Update**: v_{k+1} from the sweeps; q_{k+1} = q_m + θ Δt v_{k+1}.
 
 **The local law, with its gap shift.** The middle configurations of two successive steps
@@ -141,7 +143,7 @@ class NscdParameters:
     parallel: bool = False
     finisher: str = "none"
     finisher_sweeps: int = 20
-    finisher_iterations: int = 30
+    finisher_iterations: int = 10
 
     def __post_init__(self) -> None:
         if not self.dt > 0:

@@ -84,7 +84,12 @@ def test_a_frictionless_column_gets_its_exact_impulses_in_few_sweeps():
     results = {}
     for finisher in ("none", "active_set"):
         scene = column(count)
-        report, params = one_step(scene, tolerance=1e-10, max_iterations=100_000, finisher=finisher)
+        # CG on the column's face (tridiagonal, L unknowns) converges in at most L
+        # iterations: a correction of L + 10 solves it to round-off.
+        report, params = one_step(
+            scene, tolerance=1e-10, max_iterations=100_000, finisher=finisher,
+            finisher_iterations=count + 10,
+        )  # fmt: skip
         assert report.converged
         table = scene.candidates
         loaded = table.impulse[:, 0] > 0.0
@@ -107,8 +112,9 @@ def test_a_frictionless_column_gets_its_exact_impulses_in_few_sweeps():
     # left is at most ~L²/2.5 ≈ 400 times that: 1e-7 relative covers both solvers.
     for _, impulse, exact in results.values():
         np.testing.assert_allclose(impulse, exact, rtol=1e-7)
-    # Far fewer sweep-equivalents (GS sweeps and CG iterations together): measured 4558
-    # sweeps against about 50 at tolerance 1e-8; a factor 10 leaves a wide margin.
+    # Far fewer sweep-equivalents (GS sweeps and CG iterations together): measured 6237
+    # sweeps against 53; a factor 10 leaves a wide margin. (With the default 10 CG
+    # iterations a correction, shorter than the column, 801 against 6237.)
     assert finished.iterations * 10 < gs.iterations
 
 
@@ -194,3 +200,25 @@ def test_finisher_none_is_gauss_seidel_alone_bitwise(monkeypatch):
 def test_bad_finisher_options_name_the_key(field, value):
     with pytest.raises(InputError, match=f"mechanics.{field}"):
         NscdParameters(dt=1e-3, **{field: value})
+
+
+def test_the_case_keys_are_the_solvers_options():
+    """cases/ imports nothing of dem: its copy of the finishers and its defaults are tied to
+    dem.active_set and dem.nscd here, and a case can set them (and names a bad one)."""
+    from dataclasses import fields as dataclass_fields
+
+    from cases import CASES_DIR, load_case
+    from cases.spec_run import FINISHERS, MechanicsSpec
+
+    assert FINISHERS == active_set.FINISHERS
+    schema = {f.name: f.default for f in dataclass_fields(MechanicsSpec)}
+    solver = {f.name: f.default for f in dataclass_fields(NscdParameters)}
+    for name in ("finisher", "finisher_sweeps", "finisher_iterations"):
+        assert schema[name] == solver[name], name
+    flagship = CASES_DIR / "punch_2d.toml"
+    given = load_case(
+        flagship, ["mechanics.finisher=active_set", "mechanics.finisher_iterations=5"]
+    ).mechanics
+    assert (given.finisher, given.finisher_iterations) == ("active_set", 5)
+    with pytest.raises(InputError, match="mechanics.finisher"):
+        load_case(flagship, ["mechanics.finisher=newton"])
