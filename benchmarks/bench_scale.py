@@ -2,6 +2,11 @@
 
     python benchmarks/bench_scale.py [--sizes N ...] [--steps K] [--wall-limit S]
                                      [--scene widened|deep_bed] [--out DIR] [--record]
+                                     [--spatial-rows R] [--table-order]
+    python benchmarks/bench_scale.py --probe | --replay K ... | --kernel K ...
+
+(``--kernel``: one captured solve swept by the table/Morton order × standard/compact
+layout, the kernel alone: :func:`kernel_replay`.)
 
 Scenes (built from a seed, nothing fetched):
 
