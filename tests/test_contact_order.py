@@ -281,3 +281,37 @@ def test_the_flagship_is_far_below_the_threshold_and_its_steps_are_bitwise_uncha
     assert max(report.candidates for report in reports_a) < dem.spatial_order.SPATIAL_ORDER_ROWS / 3
     assert np.array_equal(v_a, v_b) and np.array_equal(r_a, r_b)
     assert [r.iterations for r in reports_a] == [r.iterations for r in reports_b]
+
+
+@pytest.mark.parametrize("scene_name", ["punch_3d deposition", "deep bed"])
+def test_solves_below_the_threshold_never_reach_the_compact_kernel(monkeypatch, scene_name):
+    """``punch_3d``'s deposition (the widened bench_scale scene at 400 spheres) and the
+    quick deep bed (600 spheres of 6.4 mm) are far below ``SPATIAL_ORDER_ROWS``: neither
+    the spatial order nor the compact copies run, so their steps are bitwise those with
+    the threshold out of reach (a spy on the spatial path would see any call)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import bench_scale
+    from bench_deep_bed import SIZES, deep_bed_case, parameters_of, start
+
+    if scene_name == "deep bed":
+        count, width, depth, _ = SIZES["quick"]
+        case = deep_bed_case(count, width, depth)
+    else:
+        case = bench_scale.scale_case("widened", 400)
+    calls = []
+    real = dem.spatial_order.relabelled_sweeps  # the way to the compact kernel (nscd.py)
+    monkeypatch.setattr(dem.spatial_order, "relabelled_sweeps",
+                        lambda *a: calls.append(1) or real(*a))  # fmt: skip
+    results = []
+    for threshold in (dem.spatial_order.SPATIAL_ORDER_ROWS, NEVER):
+        monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
+        scene, detector = start(case)
+        params = parameters_of(case)
+        reports = [nscd_step(scene, detector, params) for _ in range(25)]
+        results.append((scene.bodies.velocity.copy(), scene.candidates.impulse.copy(),
+                        [r.iterations for r in reports]))  # fmt: skip
+    assert calls == []
+    assert max(reports[-1].candidates, 1) < dem.spatial_order.SPATIAL_ORDER_ROWS / 10
+    (v_a, r_a, s_a), (v_b, r_b, s_b) = results
+    assert np.array_equal(v_a, v_b) and np.array_equal(r_a, r_b) and s_a == s_b
+    assert sum(s_a) > 0  # the steps did sweep
