@@ -1,7 +1,7 @@
 """Deep beds stall Gauss–Seidel: sweeps a step of the NSCD solver's variants on a deposition.
 
     python benchmarks/bench_deep_bed.py [--size quick|2100|8800] [--steps K]
-        [--variants NAME ...] [--out DIR] [--record]
+        [--variants NAME ...] [--lockstep] [--out DIR] [--record]
 
 The scene (built from a seed, so every run deposits the same bed): monodisperse steel
 spheres of 6.4 mm (R = 3.2 mm) in a narrow box, from ``punch_3d``'s materials, dropped as
@@ -10,16 +10,23 @@ a loose lattice and deposited under gravity for a fixed number of 1 ms steps. Si
 2100 spheres in 0.05 × 0.05 m (0.22 m deep), ``8800`` 8800 in 0.105 × 0.1 m.
 
 Each variant of :class:`dem.nscd.NscdParameters` (sweep order, symmetric sweeps,
-relaxation, parallel slabs) deposits the same bed for the same steps, one after the
-other in one process. Reported per variant: sweeps a step (mean, 95th percentile), steps
-at the cap (``mechanics.max_iterations``) and unconverged, the largest law violation,
-wall and CPU time, the bed's height at the end; and its **accuracy** against a
-tight-tolerance reference on common states: at a few steps of the baseline run the state
-is saved, each variant solves the next step from it, and the velocities are compared with
-those of a solve to tolerance 1e-7 (from the same state, table order). The error is
-reported as the position error it leaves in one step, max |v − v_ref| Δt / R_min (rms
-beside). ``--scene punch_3d`` runs the same on the deposition of ``punch_3d``, ``--scene
-punch_2d`` on the flagship's punching from its committed bed (heat off, punch driven).
+relaxation, parallel slabs, the active-set finisher ``active_set kK mM``: K sweeps between
+corrections of at most M CG iterations) deposits the same bed for the same steps, one
+after the other in one process; with ``--lockstep`` every variant solves every step from
+the first variant's state instead (a deposition is chaotic: each variant's own bed soon
+differs, and single runs do not resolve differences of tens of per cent; only variants of
+the same tolerance compare this way, as a looser one is warm-started from tighter
+impulses). A finisher's CG iterations count as sweeps (``sweeps`` = GS + CG, both given).
+Reported per variant: sweeps a step (mean, 95th percentile), steps at the cap
+(``mechanics.max_iterations``) and unconverged, the largest law violation, wall and CPU
+time, the bed's height at the end; and its **accuracy** against a tight-tolerance
+reference on common states: at a few steps of the baseline run the state is saved, each
+variant solves the next step from it, and the velocities are compared with those of a
+solve to tolerance 1e-7 (from the same state, table order). The error is reported as the
+position error it leaves in one step, max |v − v_ref| Δt / R_min (rms, median and the rms
+of the particles below the 99th percentile beside). ``--scene punch_3d`` runs the same on
+the deposition of ``punch_3d``, ``--scene punch_2d`` on the flagship's punching from its
+committed bed (heat off, punch driven).
 """
 
 from __future__ import annotations
