@@ -304,6 +304,30 @@ def test_sweep_keys_default_to_the_solvers_defaults_and_are_validated():
         assert override.partition("=")[0] in str(caught.value)
 
 
+def test_every_solver_key_reaches_the_solver_of_the_run():
+    # A key the schema accepts but the run does not pass on would be silently ignored:
+    # set each one away from its default and read it back from the simulation's solver.
+    from dem.build import build_scene
+    from dem.run.simulation import Simulation
+
+    overrides = {
+        "mechanics.sweep_order=upward": ("sweep_order", "upward"),
+        "mechanics.symmetric_sweep=true": ("symmetric", True),
+        "mechanics.relaxation=1.3": ("relaxation", 1.3),
+        "mechanics.parallel_sweep=true": ("parallel", True),
+        "mechanics.finisher=active_set": ("finisher", "active_set"),
+        "mechanics.finisher_sweeps=7": ("finisher_sweeps", 7),
+        "mechanics.finisher_iterations=3": ("finisher_iterations", 3),
+        "mechanics.tolerance=3e-4": ("tolerance", 3e-4),
+        "mechanics.max_iterations=123": ("max_iterations", 123),
+        "mechanics.overlap_correction=0.1": ("overlap_correction", 0.1),
+    }
+    case = load_case(FLAGSHIP, ["heat.enabled=false", *overrides])
+    parameters = Simulation(case, build_scene(case)).parameters
+    for override, (name, value) in overrides.items():
+        assert getattr(parameters, name) == value, override
+
+
 # ------------------------------------------------------------------ punch.pressure
 PUNCH_3D = CASES_DIR / "punch_3d.toml"
 

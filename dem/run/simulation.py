@@ -117,6 +117,9 @@ class Simulation:
             symmetric=mechanics.symmetric_sweep,
             relaxation=mechanics.relaxation,
             parallel=mechanics.parallel_sweep,
+            finisher=mechanics.finisher,
+            finisher_sweeps=mechanics.finisher_sweeps,
+            finisher_iterations=mechanics.finisher_iterations,
         )
         self.limits = guards.Limits.from_case(case)
         self.rest = guards.RestCriterion.from_case(case)
