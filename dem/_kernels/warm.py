@@ -4,8 +4,8 @@ numba compiles a kernel at its first call for each set of argument types and, wi
 ``cache=True`` (dem/_config.py), writes the machine code to ``NUMBA_CACHE_DIR``; later
 processes load it instead of compiling. :func:`warm_up` makes those first calls, in 2D
 and 3D, with a velocity- and a force-driven punch, serial and parallel (slab) sweeps —
-the sweep options too —, the large solves' compact sweeps and the FCLIB solver, so that
-the first real run loads every kernel from the cache.
+the sweep options too —, the large solves' compact sweeps, the active-set finisher and
+the FCLIB solver, so that the first real run loads every kernel from the cache.
 
 This is the one module under ``dem/_kernels`` that drives the Python layer (it needs
 scenes to call the kernels as a run calls them); nothing imports it but the set-up.
@@ -57,7 +57,7 @@ def _tiny_scene(dim: int, drive: int):
 def warm_up() -> float:
     """Call every kernel once (compiling it, or loading it from numba's cache); returns the
     seconds it took."""
-    from dem import nsgs, parallel_sweep, spatial_order
+    from dem import active_set, nsgs, parallel_sweep, spatial_order
     from dem.detection import Detector
     from dem.nscd import NscdParameters, nscd_step
     from dem.obstacles import DRIVE_FORCE, DRIVE_VELOCITY
@@ -108,6 +108,7 @@ def warm_up() -> float:
         parallel_sweep.MIN_SLAB_CONTACTS = min_slab_contacts
         spatial_order.SPATIAL_ORDER_ROWS = spatial_rows
     nsgs.warm_up()
+    active_set.warm_up()  # the finisher's CG kernels (mechanics.finisher)
     return time.perf_counter() - started
 
 
