@@ -85,7 +85,20 @@ VARIANTS = {
             "finisher_sweeps": k,
             "finisher_iterations": m,
         }
-        for k, m in ((5, 10), (10, 5), (10, 10), (10, 20), (20, 5), (20, 10), (20, 30), (40, 10))
+        for k, m in (
+            (5, 10),
+            (10, 5),
+            (10, 10),
+            (10, 20),
+            (15, 10),
+            (20, 5),
+            (20, 8),
+            (20, 10),
+            (20, 15),
+            (20, 30),
+            (30, 10),
+            (40, 10),
+        )
     },  # fmt: skip
     # ... and at a looser tolerance, for the comparison at equal one-step error.
     **{
