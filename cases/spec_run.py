@@ -105,7 +105,9 @@ class MechanicsSpec:
         " after it converge faster; each CG iteration counts as a sweep against"
         " max_iterations (dem/active_set.py; measured side by side from the same states,"
         " benchmarks/bench_deep_bed.py --lockstep: 0.59–0.63 of Gauss–Seidel's sweeps a step"
-        " on the punching and the punch_3d deposition, at the same one-step error); 'none':"
+        " on the punching and the punch_3d deposition, 0.62 on the 8800-sphere deep bed, at"
+        " the same one-step error; not the default: with it, a small loose 2D bed under the"
+        " punch overlapped past mechanics.max_overlap, docs/performance.md); 'none':"
         " Gauss–Seidel alone",
     )  # fmt: skip
     finisher_sweeps: int = key(
