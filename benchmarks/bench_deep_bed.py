@@ -112,7 +112,14 @@ VARIANTS = {
     },  # fmt: skip
 }
 #: What `demfem bench` runs (the others by --variants).
-DEFAULT_VARIANTS = ("baseline", "upward", "symmetric", "omega 1.3", "tolerance 3e-4")
+DEFAULT_VARIANTS = (
+    "baseline",
+    "active_set k20 m10",
+    "upward",
+    "symmetric",
+    "omega 1.3",
+    "tolerance 3e-4",
+)
 #: Tolerance of the reference solve of a step (the default is 1e-4).
 REFERENCE_TOLERANCE = 1e-7
 REFERENCE_CAP = 50_000
