@@ -2,7 +2,7 @@
 
     python benchmarks/bench_scale.py [--sizes N ...] [--steps K] [--wall-limit S]
                                      [--scene widened|deep_bed] [--out DIR] [--record]
-                                     [--spatial-rows R] [--table-order]
+                                     [--spatial-rows R] [--compact-rows R] [--table-order]
     python benchmarks/bench_scale.py --probe | --replay K ... | --kernel K ...
 
 (``--kernel``: one captured solve swept by the table/Morton order × standard/compact
@@ -93,6 +93,7 @@ def run_one(scene_name: str, count: int, steps: int, wall_limit: float, out: Pat
 
     record: dict = {"scene": scene_name, "N": count, "started": f"{datetime.now(UTC):%H:%M:%S}",
                     "spatial order rows": dem.spatial_order.SPATIAL_ORDER_ROWS,
+                    "compact rows": dem.spatial_order.COMPACT_ROWS,
                     "Morton": dem.spatial_order.MORTON_ORDER}  # fmt: skip
     path = out / f"scale_{scene_name}_{count}.json"
     record["rss after import [MB]"] = rss_mb()
@@ -209,7 +210,7 @@ def probe(sizes: list[int], repeats: int) -> list[dict]:
     alert, skin = 1e-4, 5e-4  # m, the flagship's (bench_scaling)
     params = NscdParameters(dt=1e-3, alert_distance=alert, tolerance=1e-300,
                             max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
-    saved = dem.spatial_order.SPATIAL_ORDER_ROWS
+    saved = dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.COMPACT_ROWS
     rows = []
     try:
         for count in sizes:
@@ -221,7 +222,7 @@ def probe(sizes: list[int], repeats: int) -> list[dict]:
                 state = (bodies.velocity.copy(), bodies.spin.copy(), bodies.position.copy(),
                          scene.candidates.copy())  # fmt: skip
                 for order, threshold in (("table", 1 << 62), ("Morton, relabelled", 0)):
-                    dem.spatial_order.SPATIAL_ORDER_ROWS = threshold
+                    dem.spatial_order.SPATIAL_ORDER_ROWS = dem.spatial_order.COMPACT_ROWS = threshold
                     costs, walls = [], []
                     for _ in range(repeats):
                         # Every timed step solves the same problem from cold impulses, so
@@ -248,7 +249,7 @@ def probe(sizes: list[int], repeats: int) -> list[dict]:
                     })  # fmt: skip
                     print(rows[-1], flush=True)
     finally:
-        dem.spatial_order.SPATIAL_ORDER_ROWS = saved
+        dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.COMPACT_ROWS = saved
     return rows
 
 
@@ -295,13 +296,13 @@ def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]
     alert, skin = case.detection.alert_distance, case.detection.skin
     params = NscdParameters(dt=case.mechanics.dt, alert_distance=alert, tolerance=1e-300,
                             max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
-    saved = dem.spatial_order.SPATIAL_ORDER_ROWS
+    saved = dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.COMPACT_ROWS
     rows = []
     try:
         for k in tiles:
             tiled = tiled_scene(scene, k)
             for order, threshold in (("table", 1 << 62), ("Morton, relabelled", 0)):
-                dem.spatial_order.SPATIAL_ORDER_ROWS = threshold
+                dem.spatial_order.SPATIAL_ORDER_ROWS = dem.spatial_order.COMPACT_ROWS = threshold
                 costs = []
                 for _ in range(repeats):
                     trial = copy.deepcopy(tiled)
@@ -312,7 +313,7 @@ def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]
                              "ns CPU/contact-sweep (median)": float(np.median(costs)) * 1e9})  # fmt: skip
                 print(rows[-1], flush=True)
     finally:
-        dem.spatial_order.SPATIAL_ORDER_ROWS = saved
+        dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.COMPACT_ROWS = saved
     return rows
 
 
@@ -471,7 +472,7 @@ def time_variants(common: tuple, repeats: int) -> list[dict]:
     return rows
 
 
-ROW_KEYS = ("N", "spatial order rows", "Morton", "steps", "setup wall [s]",
+ROW_KEYS = ("N", "spatial order rows", "compact rows", "Morton", "steps", "setup wall [s]",
             "max violation [m/s]", "wall/step median [s]",
             "CPU/step median [s]",
             "CPU/step mean [s]", "sweeps/step mean", "sweeps p95", "at cap", "unconverged",
@@ -492,6 +493,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--spatial-rows", type=int, default=None,
                         help="dem.spatial_order.SPATIAL_ORDER_ROWS for the run")  # fmt: skip
+    parser.add_argument("--compact-rows", type=int, default=None,
+                        help="dem.spatial_order.COMPACT_ROWS for the run")  # fmt: skip
     parser.add_argument("--table-order", action="store_true",
                         help="large solves in the table's order (compact copies still): "
                              "dem.spatial_order.MORTON_ORDER off")  # fmt: skip
@@ -541,11 +544,13 @@ def main(argv: list[str] | None = None) -> int:
         (args.out / name).write_text(text, encoding="utf-8")
         print(text)
         return 0
-    if args.spatial_rows is not None or args.table_order:
+    if args.spatial_rows is not None or args.compact_rows is not None or args.table_order:
         import dem.spatial_order
 
         if args.spatial_rows is not None:
             dem.spatial_order.SPATIAL_ORDER_ROWS = args.spatial_rows
+        if args.compact_rows is not None:
+            dem.spatial_order.COMPACT_ROWS = args.compact_rows
         dem.spatial_order.MORTON_ORDER = not args.table_order
     if args.child is not None:
         run_one(args.scene, args.child, args.steps, args.wall_limit, args.out)
@@ -558,6 +563,8 @@ def main(argv: list[str] | None = None) -> int:
                    "--out", str(args.out)]  # fmt: skip
         if args.spatial_rows is not None:
             command += ["--spatial-rows", str(args.spatial_rows)]
+        if args.compact_rows is not None:
+            command += ["--compact-rows", str(args.compact_rows)]
         if args.table_order:
             command.append("--table-order")
         subprocess.run(command, check=True)

@@ -22,11 +22,12 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
 6. **NSGS** (Gauss–Seidel over contacts, warm-started from the previous step's impulses)
    with the local law below, to the tolerance of :class:`NscdParameters`, in its sweep
    order and relaxation, serial (dem/_kernels/gauss_seidel.py) or in parallel
-   (dem/parallel_sweep.py). The table's order is swept as it is below
-   ``dem.spatial_order.SPATIAL_ORDER_ROWS`` solved contacts; larger solves are swept in the Morton order of
-   the contact points, over body arrays copied in the order the sweep first touches them
-   (the caches: on a shuffled bed, 57 ns CPU a contact-sweep at 10³, 152 at 10⁵ in the
-   table's order, 55 in this one; benchmarks/bench_scale.py --probe).
+   (dem/parallel_sweep.py). Serial solves of ``dem.spatial_order.COMPACT_ROWS`` contacts
+   and more are swept over compact copies of their arrays, the bodies stored in the order
+   the sweep first touches them; from ``SPATIAL_ORDER_ROWS`` in the Morton order of the
+   contact points (the caches: on a shuffled bed, 57 ns CPU a contact-sweep at 10³, 152 at
+   10⁵ in the table's order, 55 in this one; benchmarks/bench_scale.py --probe); smaller
+   solves in the table's order, in place (dem/spatial_order.py).
    ``max_iterations`` bounds the sweeps of the whole step: every solve of it (the
    active-set rounds of 6, the redone detections of 3) draws on one budget, and a step
    that spends it before its last solve converges is reported unconverged. With
@@ -567,7 +568,7 @@ def _sweeps(
     # (dem/_kernels/gauss_seidel.py: the default's loop, about 20 % cheaper a contact).
     relaxation = None if params.relaxation == 1.0 else params.relaxation
     if not params.parallel:
-        if rows.size >= spatial_order.SPATIAL_ORDER_ROWS:
+        if spatial_order.swept_over_copies(rows.size):
             return spatial_order.relabelled_sweeps(
                 common, order, params.symmetric, relaxation, params.tolerance, budget
             )

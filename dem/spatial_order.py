@@ -10,6 +10,8 @@ The sweeps of these solves run over the compact copies of :mod:`dem._kernels.com
 (113 B a 3D contact against 160, one record a body, the local law without divisions,
 the next bodies prefetched): the real 10⁵ step-78 solve 52.5 → 43.8 ns CPU a
 contact-sweep (bench_scale.py --kernel), the result the standard kernel's to rounding.
+Solves of ``COMPACT_ROWS`` to ``SPATIAL_ORDER_ROWS`` contacts run over the same compact
+copies in the table's order (:func:`swept_over_copies`).
 """
 
 from __future__ import annotations
@@ -22,10 +24,12 @@ from dem.contacts import SPHERE_PUNCH, SPHERE_SPHERE
 
 __all__ = [
     "COMPACT_LAYOUT",
+    "COMPACT_ROWS",
     "MORTON_ORDER",
     "SPATIAL_ORDER_ROWS",
     "relabelled_sweeps",
     "spatial_rows",
+    "swept_over_copies",
 ]
 
 #: Solves of at least this many contacts sweep them in the Morton order of their contact
@@ -39,6 +43,17 @@ __all__ = [
 #: took 408 sweeps a step against 330 in the table order (one run each, not resolved).
 SPATIAL_ORDER_ROWS = 50_000
 
+#: Solves of at least this many contacts, and below ``SPATIAL_ORDER_ROWS``, are swept in
+#: the table's order over the compact copies (:func:`relabelled_sweeps`,
+#: :func:`swept_over_copies`): the layout without the Morton order, which moved the deep
+#: bed's sweeps. Measured (bench_scale.py --spatial-rows 10000 --table-order, 17 December):
+#: the widened 10⁴ deposition's kernel 44.5/42.6 → 39.6 ns CPU a contact-sweep with the
+#: sweeps a step identical; the 8800-sphere deep bed's first 300 steps 186.8 → 163.2 s
+#: (646 → 666 sweeps a step: rounding in a chaotic deposition). 20 000, not 10 000: the
+#: bundled cases (at most 2500 spheres, under 10 000 contacts) stay bitwise the standard
+#: kernel's with a margin.
+COMPACT_ROWS = 20_000
+
 #: The sweeps of :func:`relabelled_sweeps` over the compact copies of
 #: :mod:`dem._kernels.compact_sweep` (fewer bytes a contact, no division: the standard
 #: sweeps' result to rounding); False: the standard arrays over relabelled bodies, bitwise
@@ -50,6 +65,13 @@ COMPACT_LAYOUT = True
 #: table's order, still over the compact copies (the order and the layout are separable;
 #: benchmarks/bench_scale.py --table-order measures the layout alone).
 MORTON_ORDER = True
+
+
+def swept_over_copies(count: int) -> bool:
+    """Whether a serial solve of ``count`` contacts is swept by :func:`relabelled_sweeps`
+    (over copies of the body arrays, compact with ``COMPACT_LAYOUT``): from
+    ``COMPACT_ROWS`` contacts, or from ``SPATIAL_ORDER_ROWS`` if that is lower."""
+    return count >= min(COMPACT_ROWS, SPATIAL_ORDER_ROWS)
 
 
 def spatial_rows(rows: np.ndarray, kind: np.ndarray, point: np.ndarray) -> np.ndarray:

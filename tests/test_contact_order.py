@@ -227,6 +227,36 @@ def test_a_spatially_ordered_step_equals_the_table_order_within_the_tolerance(mo
     assert not np.array_equal(velocities[0], velocities[1])  # the orders did differ
 
 
+def test_a_compact_step_in_the_table_order_equals_the_in_place_one_within_the_tolerance(
+    monkeypatch,
+):
+    """Solves from ``COMPACT_ROWS`` to ``SPATIAL_ORDER_ROWS`` contacts are swept over the
+    compact copies in the table's own order: the frictionless step (unique velocities)
+    agrees with the sweeps in place to the solver's tolerance, and not bitwise (the
+    compact law is the same arithmetic rearranged)."""
+    params = NscdParameters(dt=1e-3, alert_distance=1e-4, tolerance=1e-11,
+                            max_iterations=200_000, drive_punch=False)  # fmt: skip
+    monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", NEVER)
+    real = dem.spatial_order.relabelled_sweeps
+    calls = []
+    monkeypatch.setattr(dem.spatial_order, "relabelled_sweeps",
+                        lambda *a: calls.append(a[1]) or real(*a))  # fmt: skip
+    velocities = []
+    for compact_rows in (NEVER, 0):
+        monkeypatch.setattr(dem.spatial_order, "COMPACT_ROWS", compact_rows)
+        scene = lattice_pile(friction=0.0)
+        report = nscd_step(scene, Detector(3, scene.box, 1e-4, 5e-4), params)
+        assert report.converged and report.solved > 300
+        velocities.append(scene.bodies.velocity.copy())
+        assert bool(calls) == (compact_rows == 0)
+    assert all(order is None for order in calls)  # the table order: no permutation
+    # The bound of the spatially ordered twin above, for the same reason.
+    speed = np.abs(velocities[0]).max()
+    assert speed > 1e-5
+    assert np.abs(velocities[0] - velocities[1]).max() < 1e-6 * speed
+    assert not np.array_equal(velocities[0], velocities[1])
+
+
 def test_the_impulses_are_stored_back_in_the_table_order_and_carry(monkeypatch):
     """With friction and the spatial order: each particle's change of momentum over the
     step is the sum of its contacts' impulses as the table stores them, row by row (the
@@ -264,21 +294,23 @@ def test_the_flagship_is_far_below_the_threshold_and_its_steps_are_bitwise_uncha
     monkeypatch,
 ):
     """The flagship punching's table (about 2450 rows) is swept in the table order: its
-    steps are bitwise those with the spatial order switched off entirely."""
+    steps are bitwise those with the spatial order and the compact copies switched off."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from bench_deep_bed import parameters_of, punching_case, start
 
     case = punching_case()
     results = []
-    for threshold in (dem.spatial_order.SPATIAL_ORDER_ROWS, NEVER):
-        monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
+    for threshold in (None, NEVER):  # the module's thresholds, then both out of reach
+        if threshold is not None:
+            monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
+            monkeypatch.setattr(dem.spatial_order, "COMPACT_ROWS", threshold)
         scene, detector = start(case)
         params = parameters_of(case)
         reports = [nscd_step(scene, detector, params) for _ in range(20)]
         results.append((scene.bodies.velocity.copy(), scene.candidates.impulse.copy(), reports))
     (v_a, r_a, reports_a), (v_b, r_b, reports_b) = results
     # Margin: the punching's table grows little (2449 rows at its step 300).
-    assert max(report.candidates for report in reports_a) < dem.spatial_order.SPATIAL_ORDER_ROWS / 3
+    assert max(report.candidates for report in reports_a) < dem.spatial_order.COMPACT_ROWS / 3
     assert np.array_equal(v_a, v_b) and np.array_equal(r_a, r_b)
     assert [r.iterations for r in reports_a] == [r.iterations for r in reports_b]
 
@@ -286,7 +318,7 @@ def test_the_flagship_is_far_below_the_threshold_and_its_steps_are_bitwise_uncha
 @pytest.mark.parametrize("scene_name", ["punch_3d deposition", "deep bed"])
 def test_solves_below_the_threshold_never_reach_the_compact_kernel(monkeypatch, scene_name):
     """``punch_3d``'s deposition (the widened bench_scale scene at 400 spheres) and the
-    quick deep bed (600 spheres of 6.4 mm) are far below ``SPATIAL_ORDER_ROWS``: neither
+    quick deep bed (600 spheres of 6.4 mm) are far below ``COMPACT_ROWS``: neither
     the spatial order nor the compact copies run, so their steps are bitwise those with
     the threshold out of reach (a spy on the spatial path would see any call)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -303,15 +335,17 @@ def test_solves_below_the_threshold_never_reach_the_compact_kernel(monkeypatch, 
     monkeypatch.setattr(dem.spatial_order, "relabelled_sweeps",
                         lambda *a: calls.append(1) or real(*a))  # fmt: skip
     results = []
-    for threshold in (dem.spatial_order.SPATIAL_ORDER_ROWS, NEVER):
-        monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
+    for threshold in (None, NEVER):  # the module's thresholds, then both out of reach
+        if threshold is not None:
+            monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
+            monkeypatch.setattr(dem.spatial_order, "COMPACT_ROWS", threshold)
         scene, detector = start(case)
         params = parameters_of(case)
         reports = [nscd_step(scene, detector, params) for _ in range(25)]
         results.append((scene.bodies.velocity.copy(), scene.candidates.impulse.copy(),
                         [r.iterations for r in reports]))  # fmt: skip
     assert calls == []
-    assert max(reports[-1].candidates, 1) < dem.spatial_order.SPATIAL_ORDER_ROWS / 10
+    assert max(reports[-1].candidates, 1) < dem.spatial_order.COMPACT_ROWS / 10
     (v_a, r_a, s_a), (v_b, r_b, s_b) = results
     assert np.array_equal(v_a, v_b) and np.array_equal(r_a, r_b) and s_a == s_b
     assert sum(s_a) > 0  # the steps did sweep
