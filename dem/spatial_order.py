@@ -50,8 +50,8 @@ SPATIAL_ORDER_ROWS = 50_000
 #: the widened 10⁴ deposition's kernel 44.5/42.6 → 39.6 ns CPU a contact-sweep with the
 #: sweeps a step identical; the 8800-sphere deep bed's first 300 steps 186.8 → 163.2 s
 #: (646 → 666 sweeps a step: rounding in a chaotic deposition). 20 000, not 10 000: the
-#: bundled cases (at most 2500 spheres, under 10 000 contacts) stay bitwise the standard
-#: kernel's with a margin.
+#: bundled cases (at most 2500 spheres, about three contacts a sphere at rest) stay
+#: bitwise the standard kernel's with a margin.
 COMPACT_ROWS = 20_000
 
 #: The sweeps of :func:`relabelled_sweeps` over the compact copies of
