@@ -290,24 +290,34 @@ def test_the_impulses_are_stored_back_in_the_table_order_and_carry(monkeypatch):
     assert reports[2].iterations < 0.5 * reports[0].iterations
 
 
+def stepped_with_and_without_the_thresholds(monkeypatch, case, steps: int) -> list:
+    """``steps`` steps of ``case`` from its start (bench_deep_bed.start) with the module's
+    thresholds, then with both the spatial order's and the compact copies' out of reach:
+    [(velocities, impulses, reports)] for each."""
+    from bench_deep_bed import parameters_of, start
+
+    results = []
+    for threshold in (None, NEVER):
+        if threshold is not None:
+            monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
+            monkeypatch.setattr(dem.spatial_order, "COMPACT_ROWS", threshold)
+        scene, detector = start(case)
+        params = parameters_of(case)
+        reports = [nscd_step(scene, detector, params) for _ in range(steps)]
+        results.append((scene.bodies.velocity.copy(), scene.candidates.impulse.copy(), reports))
+    return results
+
+
 def test_the_flagship_is_far_below_the_threshold_and_its_steps_are_bitwise_unchanged(
     monkeypatch,
 ):
     """The flagship punching's table (about 2450 rows) is swept in the table order: its
     steps are bitwise those with the spatial order and the compact copies switched off."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from bench_deep_bed import parameters_of, punching_case, start
+    from bench_deep_bed import punching_case
 
     case = punching_case()
-    results = []
-    for threshold in (None, NEVER):  # the module's thresholds, then both out of reach
-        if threshold is not None:
-            monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
-            monkeypatch.setattr(dem.spatial_order, "COMPACT_ROWS", threshold)
-        scene, detector = start(case)
-        params = parameters_of(case)
-        reports = [nscd_step(scene, detector, params) for _ in range(20)]
-        results.append((scene.bodies.velocity.copy(), scene.candidates.impulse.copy(), reports))
+    results = stepped_with_and_without_the_thresholds(monkeypatch, case, 20)
     (v_a, r_a, reports_a), (v_b, r_b, reports_b) = results
     # Margin: the punching's table grows little (2449 rows at its step 300).
     assert max(report.candidates for report in reports_a) < dem.spatial_order.COMPACT_ROWS / 3
@@ -323,7 +333,7 @@ def test_solves_below_the_threshold_never_reach_the_compact_kernel(monkeypatch, 
     the threshold out of reach (a spy on the spatial path would see any call)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import bench_scale
-    from bench_deep_bed import SIZES, deep_bed_case, parameters_of, start
+    from bench_deep_bed import SIZES, deep_bed_case
 
     if scene_name == "deep bed":
         count, width, depth, _ = SIZES["quick"]
@@ -334,18 +344,10 @@ def test_solves_below_the_threshold_never_reach_the_compact_kernel(monkeypatch, 
     real = dem.spatial_order.relabelled_sweeps  # the way to the compact kernel (nscd.py)
     monkeypatch.setattr(dem.spatial_order, "relabelled_sweeps",
                         lambda *a: calls.append(1) or real(*a))  # fmt: skip
-    results = []
-    for threshold in (None, NEVER):  # the module's thresholds, then both out of reach
-        if threshold is not None:
-            monkeypatch.setattr(dem.spatial_order, "SPATIAL_ORDER_ROWS", threshold)
-            monkeypatch.setattr(dem.spatial_order, "COMPACT_ROWS", threshold)
-        scene, detector = start(case)
-        params = parameters_of(case)
-        reports = [nscd_step(scene, detector, params) for _ in range(25)]
-        results.append((scene.bodies.velocity.copy(), scene.candidates.impulse.copy(),
-                        [r.iterations for r in reports]))  # fmt: skip
+    results = stepped_with_and_without_the_thresholds(monkeypatch, case, 25)
     assert calls == []
-    assert max(reports[-1].candidates, 1) < dem.spatial_order.COMPACT_ROWS / 10
-    (v_a, r_a, s_a), (v_b, r_b, s_b) = results
+    (v_a, r_a, reports_a), (v_b, r_b, reports_b) = results
+    assert max(reports_a[-1].candidates, 1) < dem.spatial_order.COMPACT_ROWS / 10
+    s_a, s_b = ([r.iterations for r in reports] for reports in (reports_a, reports_b))
     assert np.array_equal(v_a, v_b) and np.array_equal(r_a, r_b) and s_a == s_b
     assert sum(s_a) > 0  # the steps did sweep
