@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mechanics_scenes import G, scene_of
 from test_nscd_kernel import contact_jacobian, random_problem
-from test_nscd_solver import frames_of, pile, settle
+from test_nscd_solver import count_sweeps, frames_of, pile, settle
 
 from dem import active_set
 from dem._kernels import active_set as kernels
@@ -143,17 +143,7 @@ def test_the_finisher_solves_the_same_step_as_gauss_seidel_within_the_tolerance(
 def test_the_step_budget_counts_the_cg_iterations(monkeypatch):
     """Each CG iteration (and each pass of a correction) is a sweep against the per-step
     cap: GS sweeps + correction iterations = StepReport.iterations ≤ max_iterations."""
-    from dem._kernels import gauss_seidel
-
-    calls: list[int] = []
-    original = gauss_seidel.sweep_until_change
-
-    def counting(*arguments):
-        result = original(*arguments)
-        calls.append(result[0])
-        return result
-
-    monkeypatch.setattr(gauss_seidel, "sweep_until_change", counting)
+    calls = count_sweeps(monkeypatch)
     cap = 40
     params = NscdParameters(
         dt=1e-3, tolerance=1e-12, max_iterations=cap, alert_distance=1e-4, finisher="active_set",

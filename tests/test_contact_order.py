@@ -76,24 +76,39 @@ def test_spatial_rows_keeps_the_table_order_below_the_threshold(monkeypatch):
     assert np.array_equal(ordered, rows[twin_morton_order(kind[rows], point[rows])])
 
 
+def sweep_inputs(dim: int, seed: int, order_seed: int | None):
+    """A random problem (test_nscd_kernel.random_problem) for the sweep kernels: its kinds,
+    a random visiting order from ``order_seed`` (None: the rows' own order), and a function
+    returning fresh copies of the sweeps' arguments (the ``common`` tuple of
+    dem.nscd._sweeps: the velocities, impulses and statuses last, new each call)."""
+    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
+     punch_velocity, shift, friction, impulse) = random_problem(dim, seed=seed)  # fmt: skip
+    frame, w_n, w_t = frames_of(dim, kind, candidate, antagonist, normal, radius, inv_mass,
+                                inv_inertia)  # fmt: skip
+    order = None
+    if order_seed is not None:
+        order = np.random.default_rng(order_seed).permutation(kind.size).astype(np.int64)
+
+    def fresh() -> tuple:
+        return (kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
+                inv_mass, inv_inertia, 0.0, velocity.copy(), spin.copy(), punch_velocity.copy(),
+                impulse.copy(), np.zeros(kind.size, dtype=np.int64))  # fmt: skip
+
+    return kind, order, fresh
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("ordered", [False, True])
 def test_relabelled_body_arrays_give_bitwise_the_sweeps_in_place(monkeypatch, dim, ordered):
     """Same arithmetic on the same values in the same order: equality is exact (the
     standard arrays over relabelled bodies: COMPACT_LAYOUT off)."""
     monkeypatch.setattr(dem.spatial_order, "COMPACT_LAYOUT", False)
-    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
-     punch_velocity, shift, friction, impulse) = random_problem(dim, seed=11 + dim)  # fmt: skip
-    frame, w_n, w_t = frames_of(dim, kind, candidate, antagonist, normal, radius, inv_mass,
-                                inv_inertia)  # fmt: skip
-    order = np.random.default_rng(1).permutation(kind.size).astype(np.int64) if ordered else None
+    kind, order, fresh = sweep_inputs(dim, 11 + dim, 1 if ordered else None)
     params = NscdParameters(dt=1e-3, tolerance=1e-300, max_iterations=25)
     results = []
     for relabelled in (False, True):
-        v, w, p = velocity.copy(), spin.copy(), punch_velocity.copy()
-        r, status = impulse.copy(), np.zeros(kind.size, dtype=np.int64)
-        common = (kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-                  inv_mass, inv_inertia, 0.0, v, w, p, r, status)  # fmt: skip
+        common = fresh()
+        v, w, p, r, status = common[12:]
         if relabelled:
             out = dem.spatial_order.relabelled_sweeps(
                 common, order, params.symmetric, None, params.tolerance, params.max_iterations
@@ -123,21 +138,17 @@ def test_the_compact_sweeps_equal_the_standard_ones_to_rounding(monkeypatch, dim
     velocity-driven punch, in the rows' order or an explicit one, symmetric and relaxed:
     the same contact sequence and the same law; only the products by the stored 1/w_n,
     1/w_t (and the squared stick test) round differently from the divisions."""
-    (kind, candidate, antagonist, normal, radius, inv_mass, inv_inertia, velocity, spin,
-     punch_velocity, shift, friction, impulse) = random_problem(dim, seed=21 + dim)  # fmt: skip
-    frame, w_n, w_t = frames_of(dim, kind, candidate, antagonist, normal, radius, inv_mass,
-                                inv_inertia)  # fmt: skip
-    order = np.random.default_rng(2).permutation(kind.size).astype(np.int64) if ordered else None
+    kind, order, fresh = sweep_inputs(dim, 21 + dim, 2 if ordered else None)
+    initial = fresh()
+    friction, impulse = initial[7], initial[15]
     calls = []
     real = compact_sweep.compact_sweep_until_change
     monkeypatch.setattr(compact_sweep, "compact_sweep_until_change",
                         lambda *a: calls.append(1) or real(*a))  # fmt: skip
     results = []
     for compact in (False, True):
-        v, w, p = velocity.copy(), spin.copy(), punch_velocity.copy()
-        r, status = impulse.copy(), np.zeros(kind.size, dtype=np.int64)
-        common = (kind, candidate, antagonist, frame, w_n, w_t, shift, friction, radius,
-                  inv_mass, inv_inertia, 0.0, v, w, p, r, status)  # fmt: skip
+        common = fresh()
+        v, w, _, r, status = common[12:]
         if compact:
             out = dem.spatial_order.relabelled_sweeps(common, order, symmetric, relaxation,
                                                       1e-300, 4)  # fmt: skip

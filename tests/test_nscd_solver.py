@@ -204,9 +204,9 @@ def test_deterministic_parallel_runs_are_bitwise_identical_on_two_threads(monkey
         assert runs[0][2] == other[2]
 
 
-def test_the_sweep_cap_bounds_all_the_solves_of_a_step(monkeypatch):
-    """A fast sphere onto a pile through a thin skin: steps redo their detection (and may add
-    active-set rounds); the sweeps of all the solves of a step stay within the cap."""
+def count_sweeps(monkeypatch) -> list[int]:
+    """The sweeps of every call of the serial sweep kernel from now on, appended to the
+    list returned (a spy on gauss_seidel.sweep_until_change)."""
     calls: list[int] = []
     original = gauss_seidel.sweep_until_change
 
@@ -216,6 +216,13 @@ def test_the_sweep_cap_bounds_all_the_solves_of_a_step(monkeypatch):
         return result
 
     monkeypatch.setattr(gauss_seidel, "sweep_until_change", counting)
+    return calls
+
+
+def test_the_sweep_cap_bounds_all_the_solves_of_a_step(monkeypatch):
+    """A fast sphere onto a pile through a thin skin: steps redo their detection (and may add
+    active-set rounds); the sweeps of all the solves of a step stay within the cap."""
+    calls = count_sweeps(monkeypatch)
     cap = 25
     params = NscdParameters(dt=1e-3, tolerance=1e-12, max_iterations=cap, alert_distance=1e-5)
     scene = pile(3, 30, seed=5)
