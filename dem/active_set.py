@@ -15,7 +15,9 @@ semismooth-Newton-like step solved by a Krylov method (:func:`solve`):
    the gradient of the step's energy f(r) = ½ rᵀ W r + rᵀ (u_free + s e_n) on the face.
 4. P W P δ = −residual (P the face's 0/1 mask), solved approximately and matrix-free by
    Jacobi-preconditioned CG (:func:`dem._kernels.active_set.conjugate_gradient`): at most
-   ``iterations`` products, or a residual drop of ``CG_TOLERANCE``. Where the step would
+   ``iterations`` products, or a residual drop of ``CG_TOLERANCE``, or a direction of next
+   to no curvature (the null space of a hyperstatic face, which CG would otherwise fill
+   with a self-equilibrated stress: ``dem._kernels.active_set.FLAT``). Where the step would
    pull a contact apart (r_n + δ_n < 0) it leaves A, where it would push a sticking one
    out of its cone it slides, and the step is solved again on that smaller face from the
    last one (at most ``FACE_ROUNDS`` faces, within the same CG iterations).

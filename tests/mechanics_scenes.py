@@ -46,6 +46,18 @@ def scene_of(
     )
 
 
+def big_sphere_on_a_row(count: int = 40, small: float = 0.5e-3, big: float = 5e-3) -> Scene:
+    """One sphere of radius ``big`` on the two middle spheres of a floor row of ``count``
+    spheres of radius ``small``, each touching its neighbours (2D, 1e-6 m above them).
+
+    Mass ratio (big/small)³, 1000 by default; its contact network is hyperstatic (a row of
+    sticking spheres on the floor closes loops of contacts)."""
+    xs = small + 2 * small * np.arange(count)
+    position = [[x, small] for x in xs] + [[xs.mean(), 0.0]]
+    position[-1][1] = small + np.sqrt((big + small) ** 2 - small**2) + 1e-6
+    return scene_of(position, [small] * count + [big], [2 * small * count, 0.03])
+
+
 class Stepper:
     """Steps a scene with its own detector; keeps the reports."""
 

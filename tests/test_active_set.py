@@ -9,7 +9,7 @@ import copy
 
 import numpy as np
 import pytest
-from mechanics_scenes import G, scene_of
+from mechanics_scenes import G, Stepper, big_sphere_on_a_row, scene_of
 from test_nscd_kernel import contact_jacobian, random_problem
 from test_nscd_solver import count_sweeps, frames_of, pile, settle
 
@@ -138,6 +138,31 @@ def test_the_finisher_solves_the_same_step_as_gauss_seidel_within_the_tolerance(
     scale = 9.81 * base.dt
     difference = np.max(np.abs(results["active_set"][0] - results["none"][0]))
     assert difference <= 100 * tolerance * scale
+
+
+def test_cg_stops_short_of_the_null_space_of_a_hyperstatic_face():
+    """tests/stress' sphere ten times larger on a row of small ones: the row of sticking
+    spheres on the floor makes the faces hyperstatic, and their gap shifts contradict each
+    other around the loops, so the rhs is not in the range of P W P. With 100 CG
+    iterations a correction reached the null space, and before kernels.FLAT the first step
+    put 1e16 N·s into a self-equilibrated stress the sweeps keep (the run later stopped on
+    non-finite positions). Each contact now carries at most the whole weight, and the floor
+    the weight to the stress test's bound (tolerance × mass ratio)."""
+    scene = big_sphere_on_a_row()
+    stepper = Stepper(scene, dt=1e-3, tolerance=1e-6)
+    stepper.parameters = NscdParameters(
+        **{**vars(stepper.parameters), "finisher": "active_set", "finisher_iterations": 100}
+    )
+    weight = scene.bodies.mass.sum() * G
+    corrected = 0
+    for _ in range(20):
+        report = stepper.step()
+        corrected += report.correction_iterations > 0
+        assert np.all(np.isfinite(scene.candidates.impulse))
+        assert scene.candidates.impulse[:, 0].max() <= weight * stepper.parameters.dt
+    assert corrected > 0, "the finisher must have corrected"
+    for report in stepper.reports[10:]:
+        assert report.wall_force[-1] == pytest.approx(weight, rel=1e-6 * 1000)
 
 
 def test_the_step_budget_counts_the_cg_iterations(monkeypatch):

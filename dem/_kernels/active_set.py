@@ -30,11 +30,18 @@ from dem._kernels.gauss_seidel import _project_cone_2d, _project_cone_3d
 from dem._kernels.nscd import _apply_impulse
 
 __all__ = [
+    "FLAT",
     "apply_correction",
     "conjugate_gradient",
     "delassus_product",
     "face_residual",
 ]
+
+
+#: CG stops before a direction whose curvature pᵀ W p is below this fraction of pᵀ D p
+#: (D the Delassus diagonal): the null space of a hyperstatic face
+#: (:func:`conjugate_gradient`).
+FLAT = 1e-5
 
 
 @njit(**JIT)
@@ -261,9 +268,23 @@ def conjugate_gradient(
 
     ``inv_diagonal`` (n, d): 1/w_n, 1/w_t on the face (the Delassus diagonals), 0 off it.
     Stops after ``max_iterations`` products, when ‖residual‖ ≤ ``relative_tolerance`` ‖rhs‖,
-    or at a direction of no curvature (pᵀ W p ≤ 0: the null space of a hyperstatic
-    network). ``residual``, ``z``, ``p``, ``q`` are (n, d) work arrays. Returns the products
-    made (each one scatter and one gather over the contacts; a nonzero start costs one).
+    or before a step along a direction of next to no curvature: pᵀ W p ≤ ``FLAT`` pᵀ D p
+    (D the diagonal), the null space of a hyperstatic network. ``residual``, ``z``, ``p``,
+    ``q`` are (n, d) work arrays. Returns the products made (each one scatter and one
+    gather over the contacts; a nonzero start costs one).
+
+    Why ``FLAT`` and not zero: where the face's equalities contradict each other around a
+    loop of contacts (gap shifts no rigid motion meets), the rhs is not in the range of
+    P W P. CG solves the consistent part, stagnates, and then steps along the null space
+    with curvatures at rounding level, injecting a self-equilibrated stress that changes
+    no velocity, so the sweeps after it keep it and the wall forces (and the Hertz
+    conductances) carry it. Measured on tests/stress' row of 40 sticking spheres under one
+    ten times larger: 21 null directions holding 1e-3 of the rhs; the residual fell to
+    7e-3 of the start by 50 iterations, then the curvatures of the directions, relative to
+    D, fell from 1e-2 to 4e-6 (58), 3e-7 (60), 4e-15 (80), and |x| went from 1.7e-5 to
+    5e-5 (60) and 3e3 N·s (80). The face's smallest nonzero eigenvalue relative to D
+    was 6e-6 (a deep bed's is about (π/2L)², 1e-3 for 40 layers): stopping at such a
+    direction is safe (CG stops early, a partial Newton step), stepping along it is not.
     """
     products = 0
     residual[:] = rhs
@@ -289,7 +310,12 @@ def conjugate_gradient(
             kind, candidate, antagonist, frame, radius, inv_mass, inv_inertia, punch_inv_mass, p,
             mask, dv, dw, dp, q,
         )  # fmt: skip
-        if not curvature > 0.0:
+        flat = 0.0
+        for alpha in range(rhs.shape[0]):
+            for c in range(rhs.shape[1]):
+                if inv_diagonal[alpha, c] > 0.0:
+                    flat += p[alpha, c] * p[alpha, c] / inv_diagonal[alpha, c]
+        if not curvature > FLAT * flat:
             return iteration
         step = rz / curvature
         squares = rz_new = 0.0

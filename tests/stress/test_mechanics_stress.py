@@ -23,6 +23,7 @@ from mechanics_scenes import (
     G,
     RecordingSimulation,
     Stepper,
+    big_sphere_on_a_row,
     mechanical_energy,
     penetration_bound,
     scene_of,
@@ -270,21 +271,23 @@ def test_a_sphere_ten_times_larger_rests_on_a_layer_of_small_ones(margins):
     # rest the floor carries the total weight and each small sphere under the big one
     # carries its share; detection with cells sized for the big one finds every pair the
     # naive all-pairs search finds.
-    small, big = 0.5e-3, 5e-3
-    count = 40
-    xs = small + 2 * small * np.arange(count)
-    position = [[x, small] for x in xs] + [[xs.mean(), 0.0]]
-    position[-1][1] = small + np.sqrt((big + small) ** 2 - small**2) + 1e-6  # on the two middle
-    radius = [small] * count + [big]
-    scene = scene_of(position, radius, [2 * small * count, 0.03])
+    scene = big_sphere_on_a_row()
+    count = scene.bodies.count - 1
     stepper = Stepper(scene, dt=1e-3, tolerance=1e-6)
     stepper.step(100)
-    report = stepper.reports[-1]
     weight = scene.bodies.mass.sum() * G
-    # The floor carries every body: 1e-4 relative, the impulses' tolerance 1e-6 amplified by
-    # the slow Gauss–Seidel convergence of a mass ratio of 1000 (4e-6 measured after 0.1 s;
-    # at 1e-8 the error falls to 6e-10, at thirteen times the cost).
-    assert report.wall_force[-1] == pytest.approx(weight, rel=1e-4)
+    error = np.array([r.wall_force[-1] / weight - 1 for r in stepper.reports[50:]])
+    # The floor carries every body. Step by step to the impulses' tolerance 1e-6 amplified
+    # by the mass ratio of 1000 (the slow mode of the big sphere on its two supports: the
+    # sweeps stop on a change of 1e-6 a sweep, and the error that change leaves grows with
+    # the mass ratio). Measured on steps 50–99: 3.5e-4 at most with Gauss–Seidel alone, 7.2e-4
+    # with the finisher (1e-7: 3.4e-5 and 6.6e-5; one step's 4e-6, which this test once
+    # asserted to 1e-4, was one lucky step of either). On average, to 1e-4: the mean floor
+    # force is the weight plus the bodies' momentum change over the 50 steps, and at rest
+    # their speeds stay below 5e-5 m/s (M·5e-5/(M·g·0.05 s) = 1e-4); measured -3e-6 (GS)
+    # and -1.3e-6 (finisher).
+    assert np.abs(error).max() <= 1e-6 * 1000
+    assert abs(error.mean()) <= 1e-4
     bound = nscd_bound(stepper.reports, stepper.parameters)
     assert -min(r.min_gap for r in stepper.reports) <= max(bound, 1e-12)
     table = scene.candidates
@@ -297,7 +300,7 @@ def test_a_sphere_ten_times_larger_rests_on_a_layer_of_small_ones(margins):
              if np.linalg.norm(x[i] - x[j]) - r[i] - r[j] <= alert}  # fmt: skip
     assert found == naive and len(naive) >= count
     margins(largest_overlap=-min(r.min_gap for r in stepper.reports), bound=bound,
-            floor_force_error=report.wall_force[-1] / weight - 1)  # fmt: skip
+            floor_force_error=float(np.abs(error).max()), mean_error=float(error.mean()))  # fmt: skip
 
 
 @pytest.mark.slow
