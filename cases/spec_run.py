@@ -106,8 +106,9 @@ class MechanicsSpec:
         " max_iterations (dem/active_set.py; measured side by side from the same states,"
         " benchmarks/bench_deep_bed.py --lockstep: 0.59–0.63 of Gauss–Seidel's sweeps a step"
         " on the punching and the punch_3d deposition, 0.62 on the 8800-sphere deep bed, at"
-        " the same one-step error; not the default: a sphere 10 times larger on small ones"
-        " rests 2.8e-4 off its weight against Gauss–Seidel's 4e-6, docs/performance.md);"
+        " the same one-step error; not the default: on a thin bed under a held punch it can"
+        " stress a squeezed chain that the stopping rule then reads as converged, and blew up"
+        " where Gauss–Seidel alone ran through, docs/performance.md);"
         " 'none':"
         " Gauss–Seidel alone",
     )  # fmt: skip

@@ -145,8 +145,8 @@ def test_cg_stops_short_of_the_null_space_of_a_hyperstatic_face():
     spheres on the floor makes the faces hyperstatic, and their gap shifts contradict each
     other around the loops, so the rhs is not in the range of P W P. With 100 CG
     iterations a correction reached the null space, and before kernels.FLAT the first step
-    put 1e16 N·s into a self-equilibrated stress the sweeps keep (the run later stopped on
-    non-finite positions). Each contact now carries at most the whole weight, and the floor
+    put 1e16 N·s into a self-equilibrated stress the sweeps keep (floor forces of 1e30
+    times the weight later). Each contact now carries at most the whole weight, and the floor
     the weight to the stress test's bound (tolerance × mass ratio)."""
     scene = big_sphere_on_a_row()
     stepper = Stepper(scene, dt=1e-3, tolerance=1e-6)
