@@ -21,7 +21,20 @@ semismooth-Newton-like step solved by a Krylov method (:func:`solve`):
    pull a contact apart (r_n + δ_n < 0) it leaves A, where it would push a sticking one
    out of its cone it slides, and the step is solved again on that smaller face from the
    last one (at most ``FACE_ROUNDS`` faces, within the same CG iterations).
-5. r ← proj_K(r + δ) contact by contact, the bodies moved by the change.
+5. δ scaled down, if need be, to ‖P δ‖_D ≤ ``TRUST`` ‖P r‖_D (D the Delassus diagonal); then
+   r ← proj_K(r + δ) contact by contact, the bodies moved by the change. The bound is a
+   trust region: a step from CG's start at 0, shortened, still lowers the face's
+   quadratic. Why: a sphere squeezed between a held punch and the floor carries any
+   compression without moving (a null direction of W that a mixed CG direction hides
+   from ``FLAT``). Corrections put compression there, the sweeps keep it, and the
+   stopping rule (a relative change of the impulses) reads the inflated impulses as
+   converged while the law stays broken. On test_cli's 60-sphere held-punch run, without
+   the bound the punch force reached 35 N (Gauss–Seidel's: 0.2 N), with overlaps at
+   ``max_overlap``: a blow-up at tolerances 1e-4 and 2e-4. With TRUST = 1 it ran through
+   (largest overlap 60 % of the limit; Gauss–Seidel's 2–7 %); with 2 it still blew up at
+   2e-4. On the benchmark scenes the step was within 0.68 of the impulses at the 99.9th
+   percentile (the quick deep bed, the flagship, ``punch_3d``: the latter two bitwise
+   unchanged, the quick bed 394 sweeps a step against 409, a chaotic deposition).
 6. The safeguard: the chunk of sweeps after a correction must end with a smaller relative
    change than the chunk before it (the quantity the stopping rule judges, at the same
    number of sweeps into a chunk). If not, the impulses, statuses and velocities from
@@ -55,6 +68,7 @@ __all__ = [
     "FACE_ROUNDS",
     "FINISHERS",
     "PASSES_A_CORRECTION",
+    "TRUST",
     "FaceProblem",
     "Finished",
     "solve",
@@ -74,6 +88,9 @@ PASSES_A_CORRECTION = 2
 #: Faces a correction solves at most: the active set's, then up to two reduced ones where
 #: the step left the cones (each warm-started from the step before).
 FACE_ROUNDS = 3
+#: A correction's step is scaled down to at most this multiple of the face's impulses (in
+#: the norm of the Delassus diagonal D, ‖P δ‖_D ≤ TRUST ‖P r‖_D; step 5 of the docstring).
+TRUST = 1.0
 
 
 @dataclass
@@ -251,6 +268,7 @@ def _correct(problem: FaceProblem, work: _Work, iterations: int) -> int:
         mask[pulled] = 0.0
         mask[outside, 1:] = 0.0
         work.x *= mask
+    kernels.limit_step(work.x, mask, work.inverse, impulse, TRUST)
     kernels.apply_correction(
         *geometry, *bodies, friction, work.x, mask, impulse, problem.status, problem.velocity,
         problem.spin, problem.punch_velocity,

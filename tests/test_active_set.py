@@ -165,6 +165,40 @@ def test_cg_stops_short_of_the_null_space_of_a_hyperstatic_face():
         assert report.wall_force[-1] == pytest.approx(weight, rel=1e-6 * 1000)
 
 
+def test_a_correction_moves_the_face_by_at_most_trust_times_its_impulses(monkeypatch):
+    """The trust region of step 5 (dem/active_set.py, TRUST): every correction applied has
+    ‖P δ‖_D ≤ TRUST ‖P r‖_D. On the first steps of the big sphere settling on its row the
+    Newton step CG finds is more than twice the impulses after the first chunk of sweeps
+    (up to 25 times over 100 steps, measured before FLAT), so the bound acts there (the
+    test fails if it is not applied)."""
+    seen = {}
+    factors = []
+    limit, apply = kernels.limit_step, kernels.apply_correction
+
+    def limit_spy(x, mask, inverse, impulse, trust):
+        seen["diagonal"] = np.where(mask > 0.0, 1.0 / inverse, 0.0)
+        factors.append(limit(x, mask, inverse, impulse, trust))
+        return factors[-1]
+
+    def apply_spy(*arguments):
+        x, mask, impulse = arguments[9:12]  # the step, the face, the impulses before it
+        diagonal = seen.pop("diagonal")
+        step = np.sqrt(np.sum(diagonal * x**2))
+        assert step <= active_set.TRUST * np.sqrt(np.sum(diagonal * (mask * impulse) ** 2)) * (
+            1 + 1e-12
+        )
+        return apply(*arguments)
+
+    monkeypatch.setattr(kernels, "limit_step", limit_spy)
+    monkeypatch.setattr(kernels, "apply_correction", apply_spy)
+    scene = big_sphere_on_a_row()
+    stepper = Stepper(scene, dt=1e-3, tolerance=1e-6)
+    stepper.parameters = NscdParameters(**{**vars(stepper.parameters), "finisher": "active_set"})
+    stepper.step(3)
+    assert factors and not seen, "every correction applied must have been bounded"
+    assert min(factors) < 0.5, "the bound must have acted"
+
+
 def test_the_step_budget_counts_the_cg_iterations(monkeypatch):
     """Each CG iteration (and each pass of a correction) is a sweep against the per-step
     cap: GS sweeps + correction iterations = StepReport.iterations ≤ max_iterations."""

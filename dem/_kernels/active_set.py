@@ -35,6 +35,7 @@ __all__ = [
     "conjugate_gradient",
     "delassus_product",
     "face_residual",
+    "limit_step",
 ]
 
 
@@ -168,6 +169,29 @@ def _gather(
             for c in range(dim):
                 total += out[alpha, c] * dot[alpha, c]
     return total
+
+
+@njit(**JIT)
+def limit_step(x: np.ndarray, mask: np.ndarray, inverse: np.ndarray, impulse: np.ndarray,
+               trust: float) -> float:  # fmt: skip
+    """Scale the face's step ``x`` down, if need be, so that ‖P x‖_D ≤ ``trust`` ‖P r‖_D
+    (D the Delassus diagonal, 1/``inverse``; r the ``impulse``), in one pass and a scaling;
+    returns the factor applied (1: within)."""
+    step = impulses = 0.0
+    for alpha in range(x.shape[0]):
+        for c in range(x.shape[1]):
+            if mask[alpha, c] > 0.0:
+                d = 1.0 / inverse[alpha, c]
+                step += d * x[alpha, c] * x[alpha, c]
+                impulses += d * impulse[alpha, c] * impulse[alpha, c]
+    bound = trust * trust * impulses
+    if step <= bound:
+        return 1.0
+    factor = math.sqrt(bound / step)
+    for alpha in range(x.shape[0]):
+        for c in range(x.shape[1]):
+            x[alpha, c] *= factor
+    return factor
 
 
 @njit(**JIT)
