@@ -63,7 +63,8 @@ SIZES = {
     "2100": (2100, 0.05, 0.05, 600),
     "8800": (8800, 0.105, 0.1, 600),
 }
-#: The variants (NscdParameters keyword overrides); "baseline" is today's default.
+#: The variants (NscdParameters keyword overrides); "baseline" is Gauss–Seidel alone (the
+#: default until the finisher became it, 17 December 2026), "active_set k20 m10" the default.
 VARIANTS = {
     "baseline": {},
     "upward": {"sweep_order": "upward"},
@@ -156,6 +157,7 @@ def parameters_of(case, **overrides) -> NscdParameters:
         alert_distance=case.detection.alert_distance,
         overlap_correction=mechanics.overlap_correction,
         drive_punch=case.run.duration > 0,
+        finisher="none",  # every variant from Gauss–Seidel alone, the finisher one of them
     )
     return replace(base, **overrides)
 

@@ -57,7 +57,8 @@ def sweep_cost(scene, repeats: int, sweeps: int = 200) -> tuple[float, float, in
     sweeps (:attr:`dem.nscd.StepReport.sweep_time`, ``sweep_cpu_time``)."""
     case_alert = 1e-4
     detector = Detector(scene.dim, scene.box, case_alert, 5e-4)
-    settle = NscdParameters(dt=1e-3, alert_distance=case_alert, tolerance=1e-4, drive_punch=False)
+    settle = NscdParameters(dt=1e-3, alert_distance=case_alert, tolerance=1e-4, drive_punch=False,
+                            finisher="none")  # fmt: skip
     for _ in range(3):
         nscd_step(scene, detector, settle)
     timed = replace(settle, tolerance=1e-300, max_iterations=sweeps)

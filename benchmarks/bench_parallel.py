@@ -74,7 +74,7 @@ def measure(count: int, repeats: int) -> list[dict]:
     detector = Detector(3, scene.box, ALERT, SKIN)
     base = NscdParameters(
         dt=1e-3, alert_distance=ALERT, tolerance=1e-300, max_iterations=SWEEPS,
-        drive_punch=False,
+        drive_punch=False, finisher="none",  # the sweep kernels alone
     )  # fmt: skip
     nscd_step(scene, detector, base)  # the table built, impulses warm
     solved = nscd_step(scene, detector, base).solved

@@ -209,7 +209,8 @@ def probe(sizes: list[int], repeats: int) -> list[dict]:
 
     alert, skin = 1e-4, 5e-4  # m, the flagship's (bench_scaling)
     params = NscdParameters(dt=1e-3, alert_distance=alert, tolerance=1e-300,
-                            max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
+                            max_iterations=PROBE_SWEEPS, drive_punch=False,
+                            finisher="none")  # fmt: skip
     saved = dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.COMPACT_ROWS
     rows = []
     try:
@@ -295,7 +296,8 @@ def replay(count: int, steps: int, tiles: list[int], repeats: int) -> list[dict]
         nscd_step(scene, detector, parameters_of(case))
     alert, skin = case.detection.alert_distance, case.detection.skin
     params = NscdParameters(dt=case.mechanics.dt, alert_distance=alert, tolerance=1e-300,
-                            max_iterations=PROBE_SWEEPS, drive_punch=False)  # fmt: skip
+                            max_iterations=PROBE_SWEEPS, drive_punch=False,
+                            finisher="none")  # fmt: skip
     saved = dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.COMPACT_ROWS
     rows = []
     try:
@@ -340,7 +342,7 @@ def captured_solve(scene, case) -> tuple:
 
     alert, skin = case.detection.alert_distance, case.detection.skin
     params = NscdParameters(dt=case.mechanics.dt, alert_distance=alert, tolerance=1e-300,
-                            max_iterations=1, drive_punch=False)  # fmt: skip
+                            max_iterations=1, drive_punch=False, finisher="none")  # fmt: skip
     saved = dem.spatial_order.SPATIAL_ORDER_ROWS, dem.spatial_order.relabelled_sweeps
     captured = []
     try:

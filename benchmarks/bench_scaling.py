@@ -81,7 +81,8 @@ def step_row(dim: int, count: int, repeats: int) -> dict:
     scene = dense_scene(dim, count)
     detector = Detector(dim, scene.box, ALERT, SKIN)
     parameters = NscdParameters(dt=1e-3, alert_distance=ALERT, tolerance=1e-30,
-                                max_iterations=SWEEPS, drive_punch=False)  # fmt: skip
+                                max_iterations=SWEEPS, drive_punch=False,
+                                finisher="none")  # fmt: skip
     nscd_step(scene, detector, parameters)  # the table built, impulses warm
     samples, reports = [], []
     for _ in range(repeats):

@@ -98,19 +98,17 @@ class MechanicsSpec:
         " sweep (two threads pay from about 10⁵ particles, on an otherwise idle machine)",
     )
     finisher: str = key(
-        "none", check=one_of(*FINISHERS),
-        doc="'active_set': every mechanics.finisher_sweeps unconverged Gauss–Seidel sweeps, a"
-        " conjugate-gradient correction of the impulses on the active set (normal impulses of"
-        " the loaded contacts, tangential ones of the sticking ones), kept only if the sweeps"
-        " after it converge faster; each CG iteration counts as a sweep against"
-        " max_iterations (dem/active_set.py; measured side by side from the same states,"
-        " benchmarks/bench_deep_bed.py --lockstep: 0.59–0.63 of Gauss–Seidel's sweeps a step"
-        " on the punching and the punch_3d deposition, 0.62 on the 8800-sphere deep bed, at"
-        " the same one-step error; not the default: on a thin bed under a held punch it can"
-        " stress a squeezed chain that the stopping rule then reads as converged, and blew up"
-        " where Gauss–Seidel alone ran through, docs/performance.md);"
-        " 'none':"
-        " Gauss–Seidel alone",
+        "active_set", check=one_of(*FINISHERS),
+        doc="'active_set' (the default): every mechanics.finisher_sweeps unconverged"
+        " Gauss–Seidel sweeps, a conjugate-gradient correction of the impulses on the active"
+        " set (normal impulses of the loaded contacts, tangential ones of the sticking ones),"
+        " at most as large as those impulses, kept only if the sweeps after it converge"
+        " faster; each CG iteration counts as a sweep against max_iterations"
+        " (dem/active_set.py; measured side by side from the same states,"
+        " benchmarks/bench_deep_bed.py --lockstep: 0.60–0.63 of Gauss–Seidel's sweeps a step"
+        " on the punching and the punch_3d deposition, 0.62 on the 8800-sphere deep bed, none"
+        " at the cap, at the same one-step error, docs/performance.md); 'none': Gauss–Seidel"
+        " alone",
     )  # fmt: skip
     finisher_sweeps: int = key(
         20, check=positive, doc="Gauss–Seidel sweeps between two corrections of the finisher"

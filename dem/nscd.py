@@ -123,10 +123,10 @@ class NscdParameters:
     parallel : sweep the contacts by slabs of the bed in parallel (dem/parallel_sweep.py):
         Gauss–Seidel in slab order, bitwise the same on any number of threads; below 50 000
         solved contacts the serial sweep
-    finisher : one of :data:`dem.active_set.FINISHERS`: "none" (Gauss–Seidel alone) or
-        "active_set" (every ``finisher_sweeps`` unconverged sweeps, a CG correction on the
-        active set of at most ``finisher_iterations`` iterations, each counted as a sweep
-        against ``max_iterations``; dem/active_set.py)
+    finisher : one of :data:`dem.active_set.FINISHERS`: "active_set", the default (every
+        ``finisher_sweeps`` unconverged sweeps, a CG correction on the active set of at most
+        ``finisher_iterations`` iterations, each counted as a sweep against
+        ``max_iterations``; dem/active_set.py), or "none" (Gauss–Seidel alone)
     finisher_sweeps : Gauss–Seidel sweeps between two corrections, >= 1
     finisher_iterations : CG iterations a correction, at most, >= 1
     """
@@ -142,7 +142,7 @@ class NscdParameters:
     symmetric: bool = False
     relaxation: float = 1.0
     parallel: bool = False
-    finisher: str = "none"
+    finisher: str = "active_set"
     finisher_sweeps: int = 20
     finisher_iterations: int = 10
 

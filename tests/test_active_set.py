@@ -223,14 +223,17 @@ def test_the_step_budget_counts_the_cg_iterations(monkeypatch):
 
 def test_finisher_none_is_gauss_seidel_alone_bitwise(monkeypatch):
     """'none' never enters the finisher, whatever its other settings, and steps bitwise
-    like the parameters without them."""
+    like 'none' without them."""
 
     def forbidden(*arguments, **keywords):
         raise AssertionError("the finisher ran with finisher='none'")
 
     monkeypatch.setattr(active_set, "solve", forbidden)
     runs = []
-    for options in ({}, {"finisher": "none", "finisher_sweeps": 3, "finisher_iterations": 7}):
+    for options in (
+        {"finisher": "none"},
+        {"finisher": "none", "finisher_sweeps": 3, "finisher_iterations": 7},
+    ):
         scene = pile(3, 30, seed=2)
         params = NscdParameters(dt=1e-3, alert_distance=1e-4, **options)
         reports = settle(scene, params, 15)

@@ -40,8 +40,12 @@ def test_comparison_runs_end_to_end_with_sane_metrics(smoke):
     for block in (metrics["final"], metrics["coarse_grained"]["final"]):
         assert all(np.isfinite(block[k]) for k in ("relative_l2", "relative_linf", "mean_absolute"))
     # At the centres the continuum is within the DEM's own magnitude (issue 6: relative
-    # errors below 1; measured 0.94 and 0.72).
-    assert metrics["final"]["relative_l2"] < 1 and metrics["final"]["relative_linf"] < 1
+    # errors below 1; measured 0.94 and 0.72). L∞ is one of the 1–3 particles above
+    # θ = 0.1 in this smoke size, and moves with any change of the contact solve: over
+    # mechanics.tolerance 1e-4, 5e-5, 2e-5, 1e-5, 5e-6, 2e-6 it was 0.62–1.03 with
+    # Gauss–Seidel alone and 0.53–1.17 with the finisher (means 0.85 and 0.85; L2
+    # 0.79–0.94 and 0.61–0.91; 17 December 2026, docs/performance.md): below 1.5.
+    assert metrics["final"]["relative_l2"] < 1 and metrics["final"]["relative_linf"] < 1.5
     # Centres outside the mesh are left out: the mesh covers the packing (its free surface
     # runs over the particle tops), so nearly all are compared.
     assert metrics["particles_compared"] > 0.9 * case.particles.count
@@ -288,9 +292,13 @@ def test_a_frictionless_bed_that_slumps_from_the_punch_says_nothing_could_be_com
     # Issue 14 finding 3: the frictionless bed slumps away and the punch never touches it.
     # The continuum has no geometry (the punch is not pressed in); the comparison says that
     # nothing could be compared and gives the run's own reason, not "the bed gave way".
+    # Gauss–Seidel alone, the finding's trajectory: with the finisher the punch touches the
+    # slumping bed and the run's reason is the other one, "the bed relaxed away from the
+    # held punch" (tested on its own in test_robust).
     from coupling.cli import main
 
-    args = ["compare", "punch_2d", "--smoke", "--set", "contact_laws.friction=0"]
+    args = ["compare", "punch_2d", "--smoke", "--set", "contact_laws.friction=0",
+            "--set", "mechanics.finisher=none"]  # fmt: skip
     assert main([*args, "--out", str(tmp_path / "cmp")]) == 4
     # stderr holds the run's log lines too (the command's console handler); the error is
     # its last line, one line.

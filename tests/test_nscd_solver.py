@@ -10,7 +10,7 @@ import pytest
 from mechanics_scenes import scene_of
 from test_nscd_kernel import random_problem
 
-from dem import parallel_sweep
+from dem import nscd, parallel_sweep
 from dem._kernels import gauss_seidel
 from dem._kernels import nscd as kernels
 from dem._kernels.codes import SPHERE_PUNCH
@@ -219,21 +219,34 @@ def count_sweeps(monkeypatch) -> list[int]:
     return calls
 
 
-def test_the_sweep_cap_bounds_all_the_solves_of_a_step(monkeypatch):
+@pytest.mark.parametrize("finisher", ["none", "active_set"])
+def test_the_sweep_cap_bounds_all_the_solves_of_a_step(monkeypatch, finisher):
     """A fast sphere onto a pile through a thin skin: steps redo their detection (and may add
-    active-set rounds); the sweeps of all the solves of a step stay within the cap."""
+    active-set rounds); the sweeps of all the solves of a step stay within the cap, the
+    finisher's CG iterations counted with them."""
     calls = count_sweeps(monkeypatch)
+    solves = []  # with the finisher, one call of nscd._finish a solve (its chunks are calls)
+    finish = nscd._finish
+
+    def counted(*arguments):
+        solves.append(1)
+        return finish(*arguments)
+
+    monkeypatch.setattr(nscd, "_finish", counted)
     cap = 25
-    params = NscdParameters(dt=1e-3, tolerance=1e-12, max_iterations=cap, alert_distance=1e-5)
+    params = NscdParameters(
+        dt=1e-3, tolerance=1e-12, max_iterations=cap, alert_distance=1e-5, finisher=finisher
+    )
     scene = pile(3, 30, seed=5)
     scene.bodies.velocity[-1, -1] = -3.0  # the top sphere thrown down at 3 m/s
     detector = Detector(scene.dim, scene.box, 1e-5, 1e-5)
     several = widened = 0
     for _ in range(40):
         calls.clear()
+        solves.clear()
         report = nscd_step(scene, detector, params)
-        assert report.iterations == sum(calls) <= cap
-        several += len(calls) > 1
+        assert report.iterations == sum(calls) + report.correction_iterations <= cap
+        several += (len(solves) if finisher != "none" else len(calls)) > 1
         widened += report.widened_skin > 0
         if report.iterations == cap:
             # The budget spent: a tolerance of 1e-12 is not met in 25 sweeps of a pile.

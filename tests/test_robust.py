@@ -301,8 +301,11 @@ def test_a_punch_that_never_reaches_the_bed_is_warned(tmp_path):
 def test_a_punch_the_bed_relaxed_away_from_is_not_said_never_to_touch_it():
     # The small run's punch bears on the bed during its drive (the ledger's punch term is
     # > 0 J), but the 40 grains relax from under the held punch by its end: the warning
-    # said "it does not touch the bed", the last step's force being all it looked at.
-    straight = checkpoint_runs.straight()
+    # said "it does not touch the bed", the last step's force being all it looked at. The
+    # run is Gauss–Seidel's alone (mechanics.finisher = "none"): the grains relax away in
+    # its trajectory; in the finisher's they stay under the punch (the warning's logic is
+    # what is tested, on a trajectory that needs it).
+    straight = checkpoint_runs.straight("mechanics.finisher=none")
     assert straight.progress.punch_peak_force > 0.0
     assert straight.heat.stepper.ledger.reservoirs["punch"] > 0.0
     assert (
@@ -344,14 +347,15 @@ def test_a_full_disk_mid_run_is_one_line_and_the_run_resumes(monkeypatch, tmp_pa
 
 def _read_only_mid_punching(path, make_read_only):
     """The small run into ``path``; at 40 steps into the punching a checkpoint, then
-    ``make_read_only()`` (state/ and vtk/ refuse writes from then on). Returns the error."""
+    ``make_read_only()`` (state/ and vtk/ refuse writes from then on). Returns the error
+    and [(make_read_only()'s result, the step it was called at)]."""
     simulation = start_run(small_case(), path)
     armed = []
 
     def arm(sim):
         if sim.where[1:] == ("punching", 40) and not armed:
             sim.write_checkpoint()
-            armed.append(make_read_only())
+            armed.append((make_read_only(), sim.scene.step))
 
     simulation.add_observer(at_clean_points(arm))
     with pytest.raises(guards.WriteError) as error:
@@ -384,12 +388,14 @@ def test_a_read_only_state_directory_mid_run_is_one_line_and_resumes(monkeypatch
             raise OSError(errno.EROFS, "Read-only file system", str(name))
         return real(name, mode, *args, **kwargs)
 
-    error, _ = _read_only_mid_punching(
+    error, armed = _read_only_mid_punching(
         path, lambda: monkeypatch.setattr(state.h5py, "File", refuse)
     )
-    # One line naming the file the run was writing (not its temporary) and the cause.
+    # One line naming the file the run was writing (not its temporary) and the cause: the
+    # next state after the fault, at the next multiple of output.every = 50.
+    written = (armed[0][1] // 50 + 1) * 50
     assert "\n" not in str(error) and "(Read-only file system)" in str(error)
-    assert f"cannot write {path / 'state' / 'state_000150.h5'} " in str(error)
+    assert f"cannot write {path / 'state' / f'state_{written:06d}.h5'} " in str(error)
     monkeypatch.undo()
     assert not list((path / "state").glob(".*.tmp"))
     _resumes_to_the_straight_run(path)
@@ -436,9 +442,11 @@ def test_a_really_read_only_state_directory_mid_run(tmp_path):
     finally:
         for folder in reversed(mounted):
             subprocess.run(["umount", folder], check=True)
-    assert armed == [True]
-    assert f"cannot write {path / 'state' / 'state_000150.h5'} (Read-only file system)" in str(
-        error
+    assert [made for made, _ in armed] == [True]
+    written = (armed[0][1] // 50 + 1) * 50  # the next state after the fault (output.every)
+    assert (
+        f"cannot write {path / 'state' / f'state_{written:06d}.h5'} (Read-only file system)"
+        in str(error)
     )
     _resumes_to_the_straight_run(path)
 
