@@ -111,6 +111,20 @@ VARIANTS = {
         }
         for tolerance in (1.5e-4, 2e-4, 3e-4)
     },  # fmt: skip
+    # ... and with the Gauss–Seidel part's own options (the part left on punch_3d).
+    **{
+        f"{name}+active_set k20 m10": {
+            **options,
+            "finisher": "active_set",
+            "finisher_sweeps": 20,
+            "finisher_iterations": 10,
+        }
+        for name, options in (
+            ("upward", {"sweep_order": "upward"}),
+            ("symmetric", {"symmetric": True}),
+            ("omega 1.3", {"relaxation": 1.3}),
+        )
+    },  # fmt: skip
 }
 #: What `demfem bench` runs (the others by --variants).
 DEFAULT_VARIANTS = (
