@@ -188,7 +188,8 @@ class StepReport:
         sweep-equivalents of its corrections included (``correction_iterations``)
     residual : relative change of the impulses over the last sweep (inf when the step's
         sweep budget was spent before its last solve could sweep)
-    converged : residual ≤ tolerance within the step's budget of ``max_iterations`` sweeps
+    converged : residual ≤ tolerance within the step's budget of ``max_iterations`` sweeps,
+        and no contact ``pending``
     candidates : candidates in the table
     solved : candidates within the alert distance (entered the solver)
     contacts : contacts carrying a force (r_n > 0)
@@ -216,6 +217,9 @@ class StepReport:
         iterations and their passes over the contacts, each one sweep-equivalent:
         dem/active_set.py; 0 without a finisher): the Gauss–Seidel sweeps are
         ``iterations − correction_iterations``
+    pending : the step's budget was spent when the solved velocities had closed contacts
+        the solve did not include (they close with no force): unconverged whatever the
+        residual of the last sweep
     """
 
     iterations: int
@@ -234,6 +238,7 @@ class StepReport:
     sweep_time: float = 0.0
     sweep_cpu_time: float = 0.0
     correction_iterations: int = 0
+    pending: bool = False
 
 
 def punch_drive_velocity(scene: Scene, dt: float) -> float:
@@ -365,6 +370,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
         sweep_time=sweep_time,
         sweep_cpu_time=sweep_cpu_time,
         correction_iterations=int(corrections),
+        pending=bool(solution.pending),
     )
 
 

@@ -257,10 +257,13 @@ def test_a_ledger_that_moved_no_heat_closes_to_its_round_off():
 def test_the_frictionless_flagship_runs_and_says_it_has_no_physics(tmp_path, capsys):
     # Finding 3 at the command line (about 1 min wall, 20 s CPU): before issue 14 exit 0
     # and silent; then exit 4 on a ledger "not closing" to round-off (above); now exit 0
-    # with both warnings in run.log and in the summary.
+    # with both warnings in run.log and in the summary. Gauss–Seidel alone, the finding's
+    # trajectory: with the finisher the punch touches the slumping bed before it relaxes
+    # away, so it delivers heat (test_compare's frictionless test says the same).
     out = tmp_path / "run"
     code = main(["run", "punch_2d", "--smoke", "--out", str(out),
-                 "--set", "contact_laws.friction=0", "--set", "output.vtu=false"])  # fmt: skip
+                 "--set", "contact_laws.friction=0", "--set", "output.vtu=false",
+                 "--set", "mechanics.finisher=none"])  # fmt: skip
     captured = capsys.readouterr()
     assert code == 0, captured.err
     log = (out / "run.log").read_text()
