@@ -30,7 +30,8 @@ Paper eq. (1)–(3); DESIGN.md, Mechanics. :func:`nscd_step` advances a scene by
    solves in the table's order, in place (dem/spatial_order.py).
    ``max_iterations`` bounds the sweeps of the whole step: every solve of it (the
    active-set rounds of 6, the redone detections of 3) draws on one budget, and a step
-   that spends it before its last solve converges is reported unconverged. With
+   that spends it before its last solve converges is reported unconverged; a solve or a
+   round that another may follow keeps ``RESERVE`` of what is left for it. With
    ``finisher="active_set"`` the sweeps come in chunks with CG corrections on the active
    set between them (dem/active_set.py), each CG iteration a sweep of the budget.
 7. **Update**: v_{k+1} from the sweeps; q_{k+1} = q_m + θ Δt v_{k+1}.
@@ -82,6 +83,13 @@ from dem.scene import Scene
 MAX_ACTIVE_SET_ROUNDS = 10
 #: Detections allowed in one step: the first, then up to two with a widened skin.
 MAX_DETECTION_ROUNDS = 3
+#: The share of a step's sweep budget left that a solve keeps for a redetection that may
+#: follow, and an active-set round for a round that may follow (each spent on its own
+#: contacts when none does). Without it, a first solve that spent the budget left the
+#: next none: its new contacts closed with no force (tests/stress' 3D deposition at
+#: Δt = 1e-2, μ = 1: step 2 swept 6000 times, then not at all, and a sphere went 0.97 mm
+#: into a wall).
+RESERVE = 0.25
 #: A widened skin is this many times the step's travel: the table then covers the next
 #: step's travel too before the displacement rule (skin/2) rebuilds it.
 SKIN_MARGIN = 2.0
@@ -309,24 +317,37 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     # velocities approach two bodies by more than the table is known to cover (a pair
     # missing from it could close unseen), the skin is widened to cover that travel and the
     # step is redone from the detection (the previous table's impulses still warm-start it).
-    # All the solves of the step share one budget of max_iterations sweeps.
+    # All the solves of the step share one budget of max_iterations sweeps; a solve that
+    # may be redone keeps RESERVE of what is left for the redone one, and spends it on its
+    # own table when no redetection follows.
     previous_table = scene.candidates
     widened_skin = 0.0
     iterations = corrections = 0
     sweep_time = sweep_cpu_time = 0.0
     for detection_round in range(1, MAX_DETECTION_ROUNDS + 1):
         table = detector.update(bodies, scene.walls, punch, table=previous_table)
-        solution = _solve(
-            scene, table, params, inv_mass, inv_inertia, punch_inv_mass, start_velocity,
-            start_spin, start_punch_velocity, punch_velocity.copy(),
-            params.max_iterations - iterations,
-        )  # fmt: skip
-        iterations += solution.iterations
-        corrections += solution.corrections
-        sweep_time += solution.sweep_time
-        sweep_cpu_time += solution.sweep_cpu_time
-        travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
-        if travel <= detector.coverage or detection_round == MAX_DETECTION_ROUNDS:
+        last = detection_round == MAX_DETECTION_ROUNDS
+        reserve = 0 if last else int(RESERVE * (params.max_iterations - iterations))
+        for continued in (False, True):
+            solution = _solve(
+                scene, table, params, inv_mass, inv_inertia, punch_inv_mass, start_velocity,
+                start_spin, start_punch_velocity, punch_velocity.copy(),
+                params.max_iterations - iterations - (0 if continued else reserve),
+            )  # fmt: skip
+            iterations += solution.iterations
+            corrections += solution.corrections
+            sweep_time += solution.sweep_time
+            sweep_cpu_time += solution.sweep_cpu_time
+            travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
+            redo = travel > detector.coverage and not last
+            settled = solution.residual <= params.tolerance and not solution.pending
+            if continued or redo or settled or not reserve or iterations >= params.max_iterations:
+                break
+            # The reserve is not needed for a redetection: the same table, solved on from
+            # the impulses just found.
+            table.impulse[:] = solution.impulse
+            table.status[:] = solution.status
+        if not redo:
             break
         widened_skin = max(detector.skin, SKIN_MARGIN * travel)
         detector.widen(widened_skin)  # and rebuild: the displacement since the last one is gone
@@ -473,27 +494,34 @@ def _solve(
                 punch_inv_mass, sub_impulse,
             )  # fmt: skip
         sub_status[:] = table.status[rows]
-        wall, cpu = time.perf_counter(), time.process_time()
         sweep_arguments = (
             params, scene, table, rows, arguments, w_n, w_t, shift, friction, inv_mass,
             inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, sub_impulse, sub_status,
         )  # fmt: skip
-        if params.finisher != "none":
-            finished = _finish(sweep_arguments, budget - iterations)
-            sweeps, residual = finished.sweeps + finished.corrections, finished.residual
-            corrections += finished.corrections
-        else:
-            sweeps, residual = _sweeps(*sweep_arguments, budget - iterations)
-        sweep_time += time.perf_counter() - wall
-        sweep_cpu_time += time.process_time() - cpu
-        iterations += sweeps
-        impulse[rows] = sub_impulse
-        status[rows] = sub_status
-        kernels.relative_normal_velocity(
-            table.kind, table.candidate, table.antagonist, frame, bodies.radius, velocity, spin,
-            punch_velocity, end_u_n,
-        )  # fmt: skip
-        reached = ~solved & (table.gap + dt * end_u_n <= 0.0)
+        # A round that may be followed by another keeps RESERVE of the budget left for it,
+        # and sweeps on with it when no contact is reached.
+        reserve = int(RESERVE * (budget - iterations)) if rounds < MAX_ACTIVE_SET_ROUNDS else 0
+        for continued in (False, True):
+            wall, cpu = time.perf_counter(), time.process_time()
+            allowed = budget - iterations - (0 if continued else reserve)
+            if params.finisher != "none":
+                finished = _finish(sweep_arguments, allowed)
+                sweeps, residual = finished.sweeps + finished.corrections, finished.residual
+                corrections += finished.corrections
+            else:
+                sweeps, residual = _sweeps(*sweep_arguments, allowed)
+            sweep_time += time.perf_counter() - wall
+            sweep_cpu_time += time.process_time() - cpu
+            iterations += sweeps
+            impulse[rows] = sub_impulse
+            status[rows] = sub_status
+            kernels.relative_normal_velocity(
+                table.kind, table.candidate, table.antagonist, frame, bodies.radius, velocity,
+                spin, punch_velocity, end_u_n,
+            )  # fmt: skip
+            reached = ~solved & (table.gap + dt * end_u_n <= 0.0)
+            if continued or reached.any() or residual <= params.tolerance or not reserve:
+                break
         pending = bool(reached.any())
         if not pending or rounds >= MAX_ACTIVE_SET_ROUNDS or iterations >= budget:
             break

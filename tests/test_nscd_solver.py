@@ -223,7 +223,9 @@ def count_sweeps(monkeypatch) -> list[int]:
 def test_the_sweep_cap_bounds_all_the_solves_of_a_step(monkeypatch, finisher):
     """A fast sphere onto a pile through a thin skin: steps redo their detection (and may add
     active-set rounds); the sweeps of all the solves of a step stay within the cap, the
-    finisher's CG iterations counted with them."""
+    finisher's CG iterations counted with them, and the last solve of every step sweeps
+    (a finite residual: nscd.RESERVE; without it 4 of the 6 redone steps' last solves got
+    no sweep and the sphere overlapped by 0.98 mm, against 0.54 mm)."""
     calls = count_sweeps(monkeypatch)
     solves = []  # with the finisher, one call of nscd._finish a solve (its chunks are calls)
     finish = nscd._finish
@@ -246,6 +248,7 @@ def test_the_sweep_cap_bounds_all_the_solves_of_a_step(monkeypatch, finisher):
         solves.clear()
         report = nscd_step(scene, detector, params)
         assert report.iterations == sum(calls) + report.correction_iterations <= cap
+        assert np.isfinite(report.residual)
         several += (len(solves) if finisher != "none" else len(calls)) > 1
         widened += report.widened_skin > 0
         if report.iterations == cap:
