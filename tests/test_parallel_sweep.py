@@ -316,9 +316,15 @@ def punched_pile(dim: int, count: int, seed: int):
 def test_parallel_step_with_a_force_driven_punch_solves_the_serial_step(monkeypatch, dim):
     seen = slabs_at_every_size(monkeypatch)
     # 1e-7: in 2D the pile under the force-driven punch does not reach 1e-9 within 50 000
-    # sweeps with either sweep (measured); 1e-7 takes 35.
+    # sweeps with either sweep (measured); 1e-7 takes 35. The sweeps alone (finisher
+    # "none"), as the test compares two sweeps: with the finisher in both runs (its default)
+    # the 2D step from this settled pile took 405 sweep-equivalents (72 CG) and the two
+    # velocities differed by 4.2e-6 m/s against the bound's 2.6e-6 (nscd.RESERVE had
+    # changed the settling); the finisher's stop on a relative change leaves more of the
+    # error than two Gauss–Seidel orders do (docs/performance.md, the mass-ratio row).
     tolerance = 1e-7
-    base = NscdParameters(dt=1e-3, tolerance=tolerance, max_iterations=50_000, alert_distance=1e-4)
+    base = NscdParameters(dt=1e-3, tolerance=tolerance, max_iterations=50_000, alert_distance=1e-4,
+                          finisher="none")  # fmt: skip
     scene = punched_pile(dim, 24 if dim == 2 else 60, seed=dim + 20)  # 8 and 7 layers
     settle(scene, base, 30)  # the punch pressed into a settled pile
     results = {}
