@@ -89,7 +89,8 @@ MAX_DETECTION_ROUNDS = 3
 #: contacts when none does). Without it, a first solve that spent the budget left the
 #: next none: its new contacts closed with no force (tests/stress' 3D deposition at
 #: Δt = 1e-2, μ = 1: step 2 swept 6000 times, then not at all, and a sphere went 0.97 mm
-#: into a wall).
+#: into a wall). A quarter is a choice, not a tuned value: it changes only solves that
+#: would spend more than three quarters of what is left (none on the smoke baseline).
 RESERVE = 0.25
 #: A widened skin is this many times the step's travel: the table then covers the next
 #: step's travel too before the displacement rule (skin/2) rebuilds it.
