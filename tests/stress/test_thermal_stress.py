@@ -87,6 +87,36 @@ def steady_state(network) -> np.ndarray:
     return np.linalg.solve(network.matrix.toarray(), network.source(reservoir, T0))
 
 
+def roundoff_budget(monkeypatch) -> list[float]:
+    """Spy on every :meth:`ThermalStepper.step` of a run and add up the float64 round-off its
+    energy balance can carry [J]: ``budget[0]`` after the run.
+
+    A step's balance Σ C_i (T¹_i − T⁰_i) = Δt Σ_i (b − A T¹)_i holds only as well as the
+    solve (SuperLU, direct: no iterative tolerance) satisfies (C/Δt + A) T¹ = rhs; its
+    backward error is of order ε per term of that product (Higham, *Accuracy and Stability
+    of Numerical Algorithms*, 2nd ed., Thm. 9.3: γ_n |L||U|, growth at most 2 for this
+    diagonally dominant matrix; the rigorous γ_n is n ε, one ε a term is the estimate),
+    and the stored term's absolute temperatures are each held to ε·T. One ε a term,
+    summed linearly over the steps (the residual is not a random walk: the same rounding
+    repeats with the same sign step after step, 338 of 340 coupled steps and all 40 frozen
+    ones negative on the contrast's flagship):
+    ε (Δt Σ_i (|A| |T¹|)_i + Σ_i C_i |T¹_i|) a step, explicit sub-steps and
+    Crank–Nicolson's A T⁰ within it to the same order.
+    """
+    budget = [0.0]
+    step = ThermalStepper.step
+    eps = float(np.finfo(np.float64).eps)
+
+    def counted(self, network, dt, integrator=None):
+        step(self, network, dt, integrator)
+        temperature = np.abs(self.scene.bodies.temperature)
+        terms = dt * (abs(network.matrix) @ temperature).sum()
+        budget[0] += eps * float(terms + (network.capacity * temperature).sum())
+
+    monkeypatch.setattr(ThermalStepper, "step", counted)
+    return budget
+
+
 # ------------------------------------------------------------------ backward Euler
 @pytest.mark.parametrize("contrast", [1.0, 1e6])
 @pytest.mark.parametrize("ratio", [1.0, 1e2, 1e4])
@@ -340,7 +370,7 @@ CONTRAST = [
         ("contrast_1e6_cn", [*CONTRAST, "heat.integrator=crank_nicolson", "heat.dt=5"]),
     ],
 )
-def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins):
+def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins, monkeypatch):
     # The committed bed, the punch at 1000 °C pressed in, 20 s of heating, radiation on;
     # with the constant law, particle pairs conduct 1e6 times more than the walls and the
     # punch (1e3 against 1e-3 W/K): the explicit limit falls to ~1e-5 s, so the mechanical
@@ -350,6 +380,7 @@ def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins)
         ["heat.duration=20", "heat.output_interval=5", "heat.radiation=true", *overrides],
     )
     recorder = RecordingSimulation(case)
+    budget = roundoff_budget(monkeypatch)
     start = recorder.scene.bodies.temperature.copy()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -361,9 +392,15 @@ def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins)
     worst = excursion(outputs, low, high)
     ledger = heat.stepper.ledger
     assert ledger.radiated > 0 and np.isfinite(outputs).all()
-    # Round-off of the largest term: 1e-9 (the contrast's fluxes H·ΔT of 1e3 W/K across
-    # nearly equal temperatures lose digits: 2.3e-10 measured, 6e-13 with the Hertz law).
-    assert abs(ledger.residual) <= 1e-9 * ledger.scale
+    # Closed to the round-off of its solves, roundoff_budget's ε a term: 1221 pairs of
+    # 1e3 W/K at ~295 K make Σ|A||T¹| 1.4e9 W where 8 W flow into the bed, so the
+    # contrast's residual is 2.5e4 times the Hertz law's. Measured (2026-12-17):
+    # 1.69e-7 J, 2.6 % of its budget 6.5e-6 J (1.1e-9 of the scale 153 J);
+    # Crank–Nicolson 2.3 %, Hertz 6.7e-12 J, 0.5 % of 1.4e-9 J. The same run solved in
+    # extended precision (long-double iterative refinement against the ledger's own
+    # per-contact conductances) closes to 2.8e-12 J: no heat flow is missing. Radiated
+    # heat counted 1e-6 too high leaves 8.9e-5 J, 14 times the budget.
+    assert abs(ledger.residual) <= budget[0]
     # In a run the stepper's warning goes to the run's log (dem.heating: on_warning), a
     # Python warning only without one: count both.
     warned = [str(w.message) for w in caught if "crank_nicolson" in str(w.message)]
@@ -373,7 +410,8 @@ def test_the_flagship_heated_at_1000_c_with_radiation(label, overrides, margins)
     else:
         assert worst <= 1e-9 and not warned  # backward Euler: the maximum principle
     margins(excursion=worst, residual=ledger.residual / ledger.scale,
-            radiated=ledger.radiated, hottest=float(outputs.max()),
+            residual_of_budget=ledger.residual / budget[0], radiated=ledger.radiated,
+            hottest=float(outputs.max()),
             crank_nicolson_ratio=heat.stepper.crank_nicolson_ratio)  # fmt: skip
 
 
