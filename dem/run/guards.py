@@ -73,10 +73,11 @@ OVERLAP_WARNING = 0.5
 #: The skin is raised when the reach of a step (dem.nscd.StepReport.reach) exceeds this.
 REACH_LIMIT = 0.8
 #: The heat ledger's residual may not exceed this fraction of its scale
-#: (dem.thermal.EnergyLedger.scale) at a heat output: 1000 times the worst closure the
-#: stress suite measured (1e-9 of the largest term on the flagship with a conductance
-#: contrast of 1e6, and after 1e5 steps; docs/stress.md), so round-off never trips it
-#: while a heat flow lost or counted twice (a part in a million of the heat moved) does.
+#: (dem.thermal.EnergyLedger.scale) at a heat output: about 1000 times the worst closure
+#: the stress suite measured (1.1e-9 of the largest term on the flagship with a
+#: conductance contrast of 1e6, 2.6 % of the round-off budget of its solves, 4.3e-8 of the
+#: scale; 1e-9 after 1e5 steps; docs/stress.md), so round-off never trips it while a heat
+#: flow lost or counted twice (a part in a million of the heat moved) does.
 LEDGER_BOUND = 1e-6
 #: ... plus this many joules: a ledger that has moved no heat yet has a zero scale.
 LEDGER_FLOOR = 1e-12
