@@ -101,6 +101,13 @@ VARIANTS = {
             (40, 10),
         )
     },  # fmt: skip
+    # ... and without the law's violation gate (dem.nscd.FINISHER_OVERLAP).
+    "active_set k20 m10, ungated": {
+        "finisher": "active_set",
+        "finisher_sweeps": 20,
+        "finisher_iterations": 10,
+        "max_overlap": math.inf,
+    },
     # ... and at a looser tolerance, for the comparison at equal one-step error.
     **{
         f"active_set k20 m10, tolerance {tolerance:g}": {
@@ -171,6 +178,7 @@ def parameters_of(case, **overrides) -> NscdParameters:
         alert_distance=case.detection.alert_distance,
         overlap_correction=mechanics.overlap_correction,
         drive_punch=case.run.duration > 0,
+        max_overlap=mechanics.max_overlap * case.particles.radius_min,
         finisher="none",  # every variant from Gauss–Seidel alone, the finisher one of them
     )
     return replace(base, **overrides)

@@ -70,7 +70,10 @@ class MechanicsSpec:
     )  # fmt: skip
     max_overlap: float = key(
         0.1, unit="-", check=positive,
-        doc="blow-up: the run stops if two bodies overlap by more than this fraction of R_min",
+        doc="blow-up: the run stops if two bodies overlap by more than this fraction of R_min;"
+        " with the finisher, a step's solve sweeps on while its law violation ε sustains more"
+        " than a tenth of that overlap (ε·Δt/overlap_correction; dem.nscd.FINISHER_OVERLAP),"
+        " and a step that cannot is unconverged",
     )  # fmt: skip
     overlap_correction: float = key(
         0.05, unit="-", check=between(0.0, 1.0),

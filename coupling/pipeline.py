@@ -240,7 +240,10 @@ def march(
             # these are the same steps; fem_reference.TransientSolver.advance).
             solver.advance(target, after_step)
             dem_row = theta(row["temperature"], cold, hot)
-            times.append(target - start)
+            # The heating time of the output: both clocks are sums of steps, so their
+            # difference carries their round-off (4.999999999999999 for 5 s after a freeze
+            # at 0.427 s); to the nanosecond, far below any step, it is the time the case set.
+            times.append(round(target - start, 9))
             dem.append(dem_row)
             fem.append(theta(at_centres(solver.temperature), cold, hot))
             if coarse is not None:

@@ -45,6 +45,22 @@ semismooth-Newton-like step solved by a Krylov method (:func:`solve`):
    f, 15 % of the corrections kept and 736 sweep-equivalents a step; with the local
    residual, 0.4 % kept, 801; kept always, 297–347, against Gauss–Seidel's 608).
 7. Repeat until the sweeps converge or the step's budget is spent.
+8. **The law's gate.** Converged sweeps are not the end while the law is broken by more
+   than ``violation_limit`` (ε = max(0, −(u_n + s)) over the contacts, one gather pass,
+   counted as a sweep): Gauss–Seidel alone sweeps on in chunks of ``chunk`` (without the
+   change rule, which cannot see it) until ε is within the limit or the budget is spent
+   (the step is then unconverged: ``dem.nscd`` judges the final violation). Why: the
+   stopping rule judges the change of the impulses relative to their size, and a
+   self-equilibrated stress —
+   one that corrections put on a chain the bodies cannot relieve, between a held punch
+   and the floor — inflates the size without changing a velocity, so the change of the
+   contacts still breaking the law vanishes in it. On test_cli's 60-sphere held-punch run
+   the punch's arrival left 9.2 N of such stress; then every step "converged" in 1–2
+   sweeps with the law broken by up to 8.9·10⁻³ m/s, and the overlaps grew to 60 % of
+   ``max_overlap`` (Gauss–Seidel alone: 2.2 %). With the gate (``dem.nscd``'s limit: the
+   violation that sustains 10 % of ``max_overlap``) the run's deepest overlap was 2.2 %
+   too. The stress itself stays: it breaks no law (a jammed chain under a held rigid
+   punch carries any compression; the rigid model leaves it undetermined).
 
 **The budget stays honest.** A CG iteration is one scatter and one gather over the
 contacts, about one sweep's memory traffic, and counts as one sweep against
@@ -145,24 +161,57 @@ class Finished:
     kept: int
 
 
+def _gate(
+    sweep: Callable[[int, float], tuple[int, float]],
+    problem: FaceProblem,
+    work: _Work | None,
+    limit: float,
+    chunk: int,
+    budget: int,
+    change: float,
+) -> tuple[int, float]:
+    """The law's gate (step 8 of the module docstring): while the law is broken by more
+    than ``limit`` [m/s], ``chunk`` Gauss–Seidel sweeps more, within ``budget``
+    sweep-equivalents (a check is one); ``change`` is that of the last sweep before it.
+    Returns (sweep-equivalents, the change of the last sweep). Whether the law holds in the
+    end the caller measures (dem.nscd: the step's violation, at no cost to the budget)."""
+    gradient = work.gradient if work is not None else np.empty_like(problem.impulse)
+    spent = 0
+    while spent < budget:
+        kernels.face_residual(
+            problem.kind, problem.candidate, problem.antagonist, problem.frame, problem.radius,
+            problem.velocity, problem.spin, problem.punch_velocity, problem.shift, gradient,
+        )  # fmt: skip
+        spent += 1
+        if not (gradient.size and -gradient[:, 0].min() > limit) or spent >= budget:
+            return spent, change
+        # The change rule is blind here (that is why the gate is): a fixed chunk.
+        done, change = sweep(min(chunk, budget - spent), 0.0)
+        spent += done
+    return spent, change
+
+
 def solve(
-    sweep: Callable[[int], tuple[int, float]],
+    sweep: Callable[[int, float], tuple[int, float]],
     problem: FaceProblem,
     tolerance: float,
     budget: int,
     chunk: int,
     iterations: int,
+    violation_limit: float = np.inf,
 ) -> Finished:
-    """Gauss–Seidel in chunks of ``chunk`` sweeps (``sweep(budget) -> (sweeps, change)``),
-    each unconverged chunk followed by an active-set correction of at most ``iterations``
-    CG products (module docstring), within ``budget`` sweep-equivalents in all."""
+    """Gauss–Seidel in chunks of ``chunk`` sweeps (``sweep(budget, tolerance) -> (sweeps,
+    change)``, stopping at a change ≤ ``tolerance``), each unconverged chunk followed by an
+    active-set correction of at most ``iterations`` CG products, and once the sweeps
+    converge, the law's gate at ``violation_limit`` [m/s] (inf: none) (module docstring),
+    within ``budget`` sweep-equivalents in all."""
     sweeps = corrections = tried = kept = 0
     work = None
     saved = None  # the state before the last correction, and the change it was taken at
     length = chunk
     while True:
         left = budget - sweeps - corrections
-        done, residual = sweep(min(length, left))
+        done, residual = sweep(min(length, left), tolerance)
         sweeps += done
         left -= done
         if saved is not None:  # the safeguard (step 6) judges the last correction
@@ -179,8 +228,15 @@ def solve(
         cg = min(iterations, left - PASSES_A_CORRECTION - 1)
         if residual <= tolerance or cg < 1:
             if residual > tolerance and left > 0:
-                done, residual = sweep(left)
+                done, residual = sweep(left, tolerance)
                 sweeps += done
+                left -= done
+            if residual <= tolerance and np.isfinite(violation_limit):
+                done, residual = _gate(sweep, problem, work, violation_limit, chunk, left, residual)
+                sweeps += done
+                if residual > tolerance and left - done > 0:
+                    done, residual = sweep(left - done, tolerance)
+                    sweeps += done
             return Finished(sweeps, residual, corrections, tried, kept)
         if work is None:
             work = _Work(problem)
@@ -234,15 +290,15 @@ def _correct(problem: FaceProblem, work: _Work, iterations: int) -> int:
     loaded = problem.impulse[:, 0] > 0.0
     if not loaded.any():
         return 0
-    mask = work.mask
-    mask[:, 0] = loaded
-    mask[:, 1:] = (loaded & (problem.status == STATUS_STICK))[:, None]
     geometry = (problem.kind, problem.candidate, problem.antagonist, problem.frame, problem.radius)
     bodies = (problem.inv_mass, problem.inv_inertia, problem.punch_inv_mass)
     kernels.face_residual(
         *geometry, problem.velocity, problem.spin, problem.punch_velocity, problem.shift,
         work.gradient,
     )  # fmt: skip
+    mask = work.mask
+    mask[:, 0] = loaded
+    mask[:, 1:] = (loaded & (problem.status == STATUS_STICK))[:, None]
     # The face's Newton step, then the face reduced where the step leaves the cones (a
     # contact the step would pull apart leaves A, a sticking one it would push out of its
     # cone slides), and the step solved again from the last one on the smaller face,

@@ -92,6 +92,9 @@ MAX_DETECTION_ROUNDS = 3
 #: into a wall). A quarter is a choice, not a tuned value: it changes only solves that
 #: would spend more than three quarters of what is left (none on the smoke baseline).
 RESERVE = 0.25
+#: A finisher's solve is not done while its law violation ε sustains more than this
+#: fraction of NscdParameters.max_overlap (ε Δt / β): it sweeps on (Gauss–Seidel alone).
+FINISHER_OVERLAP = 0.1
 #: A widened skin is this many times the step's travel: the table then covers the next
 #: step's travel too before the displacement rule (skin/2) rebuilds it.
 SKIN_MARGIN = 2.0
@@ -139,6 +142,11 @@ class NscdParameters:
         ``max_iterations``; dem/active_set.py), or "none" (Gauss–Seidel alone)
     finisher_sweeps : Gauss–Seidel sweeps between two corrections, >= 1
     finisher_iterations : CG iterations a correction, at most, >= 1
+    max_overlap : the overlap the run stops at [m] (``mechanics.max_overlap`` × R_min; inf:
+        none). With the finisher, a solve is not done while its law violation ε sustains
+        more than ``FINISHER_OVERLAP`` of it (ε Δt / β, the penetration bound above): it
+        sweeps on, Gauss–Seidel alone, and a step whose budget runs out first is
+        unconverged (dem/active_set.py, "the law's gate")
     """
 
     dt: float
@@ -155,6 +163,7 @@ class NscdParameters:
     finisher: str = "active_set"
     finisher_sweeps: int = 20
     finisher_iterations: int = 10
+    max_overlap: float = np.inf
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
@@ -181,6 +190,8 @@ class NscdParameters:
             )
         if self.finisher_sweeps < 1:
             raise InputError("mechanics.finisher_sweeps", self.finisher_sweeps, "must be >= 1")
+        if not self.max_overlap > 0:
+            raise InputError("mechanics.max_overlap", self.max_overlap, "must be > 0")
         if self.finisher_iterations < 1:
             raise InputError(
                 "mechanics.finisher_iterations", self.finisher_iterations, "must be >= 1"
@@ -278,7 +289,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
             sweep_cpu_time += solution.sweep_cpu_time
             travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
             redo = travel > detector.coverage and not last
-            settled = solution.residual <= params.tolerance and not solution.pending
+            settled = _converged(solution, params)
             if continued or redo or settled or not reserve or iterations >= params.max_iterations:
                 break
             # The reserve is not needed for a redetection: the same table, solved on from
@@ -315,7 +326,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     return StepReport(
         iterations=int(iterations),
         residual=solution.residual,
-        converged=bool(solution.residual <= params.tolerance and not solution.pending),
+        converged=_converged(solution, params),
         candidates=table.count,
         solved=int(np.count_nonzero(solved)),
         contacts=int(np.count_nonzero(impulse[:, 0] > 0.0)) if n_all else 0,
@@ -458,7 +469,11 @@ def _solve(
                 spin, punch_velocity, end_u_n,
             )  # fmt: skip
             reached = ~solved & (table.gap + dt * end_u_n <= 0.0)
-            if continued or reached.any() or residual <= params.tolerance or not reserve:
+            met = residual <= params.tolerance and (
+                params.finisher == "none"
+                or -np.min(end_u_n[rows] + shift[rows]) <= _violation_limit(params)
+            )
+            if continued or reached.any() or met or not reserve:
                 break
         pending = bool(reached.any())
         if not pending or rounds >= MAX_ACTIVE_SET_ROUNDS or iterations >= budget:
@@ -500,9 +515,26 @@ def _finish(sweep_arguments: tuple, budget: int) -> active_set.Finished:
         punch_velocity, sub_impulse, sub_status,
     )  # fmt: skip
     return active_set.solve(
-        lambda chunk: _sweeps(*sweep_arguments, chunk), problem, params.tolerance, budget,
-        params.finisher_sweeps, params.finisher_iterations,
+        lambda chunk, tolerance: _sweeps(*sweep_arguments, chunk, tolerance), problem,
+        params.tolerance, budget, params.finisher_sweeps, params.finisher_iterations,
+        _violation_limit(params),
     )  # fmt: skip
+
+
+def _converged(solution: _Solution, params: NscdParameters) -> bool:
+    """The step's verdict: the change rule met, no contact pending, and with the finisher
+    the law's gate (:func:`_violation_limit`)."""
+    if not solution.residual <= params.tolerance or solution.pending:
+        return False
+    return params.finisher == "none" or solution.violation <= _violation_limit(params)
+
+
+def _violation_limit(params: NscdParameters) -> float:
+    """The law violation [m/s] beyond which a finisher's solve is not done: the one that
+    sustains ``FINISHER_OVERLAP`` of ``max_overlap`` (ε Δt / β; inf without either)."""
+    if not params.overlap_correction > 0 or not np.isfinite(params.max_overlap):
+        return np.inf
+    return FINISHER_OVERLAP * params.max_overlap * params.overlap_correction / params.dt
 
 
 def _sweeps(
@@ -524,6 +556,7 @@ def _sweeps(
     sub_impulse: np.ndarray,
     sub_status: np.ndarray,
     budget: int,
+    tolerance: float | None = None,
 ) -> tuple[int, float]:
     """Gauss–Seidel over the solved ``rows`` in the order the parameters ask, at most
     ``budget`` sweeps; returns (sweeps, relative change of the last one), (0, inf) when
@@ -539,17 +572,18 @@ def _sweeps(
     # None: the kernel's specialisations without the index array or the relaxation code
     # (dem/_kernels/gauss_seidel.py: the default's loop, about 20 % cheaper a contact).
     relaxation = None if params.relaxation == 1.0 else params.relaxation
+    tolerance = params.tolerance if tolerance is None else tolerance
     if not params.parallel:
         if spatial_order.swept_over_copies(rows.size):
             return spatial_order.relabelled_sweeps(
-                common, order, params.symmetric, relaxation, params.tolerance, budget
+                common, order, params.symmetric, relaxation, tolerance, budget
             )
         return gauss_seidel.sweep_until_change(
-            *common, order, params.symmetric, relaxation, params.tolerance, budget
+            *common, order, params.symmetric, relaxation, tolerance, budget
         )
     return parallel_sweep.sweep(
         scene, arguments, common, order, punch_inv_mass > 0.0, params.symmetric, relaxation,
-        params.tolerance, budget,
+        tolerance, budget,
     )  # fmt: skip
 
 

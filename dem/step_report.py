@@ -22,7 +22,8 @@ class StepReport:
     residual : relative change of the impulses over the last sweep (inf when the step's
         sweep budget was spent before its last solve could sweep)
     converged : residual ≤ tolerance within the step's budget of ``max_iterations`` sweeps,
-        and no contact ``pending``
+        no contact ``pending``, and with the finisher the law's violation within its gate
+        (dem.nscd.NscdParameters.max_overlap)
     candidates : candidates in the table
     solved : candidates within the alert distance (entered the solver)
     contacts : contacts carrying a force (r_n > 0)

@@ -221,6 +221,61 @@ def test_the_step_budget_counts_the_cg_iterations(monkeypatch):
     assert corrected > 0
 
 
+def swamped_column(count: int = 10, radius: float = 1e-3, stress: float = 1.0):
+    """A frictionless column between the two x walls of a box 2R wide, its weight not
+    carried (the column's impulses at 0) and the top sphere squeezed between the walls by a
+    self-equilibrated ``stress`` [N·s] (no velocity changes: the sweeps keep it), as the
+    warm start of the next step. Returns (scene, detector)."""
+    position = np.array([[radius, 0.005, radius * (1 + 2 * k)] for k in range(count)])
+    scene = scene_of(position, radius, [2 * radius, 0.01, 2 * radius * count + 0.01], friction=0.0)
+    detector = Detector(scene.dim, scene.box, 1e-4, 5e-4)
+    nscd_step(scene, detector, NscdParameters(dt=1e-3, alert_distance=1e-4, finisher="none"))
+    scene.bodies.velocity[:] = 0.0
+    table = scene.candidates
+    table.impulse[:] = 0.0
+    squeezed = (table.kind == SPHERE_WALL) & (table.candidate == count - 1) & (table.antagonist < 2)
+    assert np.count_nonzero(squeezed) == 2 and np.all(table.gap[squeezed] < 1e-12)
+    table.impulse[squeezed, 0] = stress
+    return scene, detector
+
+
+@pytest.mark.parametrize("budget", [20_000, 30])
+def test_the_finisher_is_not_done_while_the_law_is_broken(budget):
+    """Step 8 of dem/active_set.py, the law's gate. A self-stress of 1 N·s on the top sphere
+    of a column whose weight (3e-7 N·s a sphere) is not yet carried: the first sweep changes
+    the impulses by ~1e-6 of their size, so the change rule (1e-4) calls it converged, the
+    column falling into itself at ~g·Δt. With the gate the finisher sweeps on until the
+    violation sustains at most FINISHER_OVERLAP of max_overlap, or, on a budget too small
+    for that, reports the step unconverged. Without the gate (max_overlap inf) the same
+    step ends broken and "converged": the test's twin that shows the gate is what acts."""
+    from dem.nscd import FINISHER_OVERLAP
+
+    radius = 1e-3
+    options = {
+        "dt": 1e-3,
+        "alert_distance": 1e-4,
+        "max_iterations": budget,
+        "finisher": "active_set",
+    }
+    results = {}
+    for max_overlap in (0.1 * radius, np.inf):
+        scene, detector = swamped_column(radius=radius)
+        params = NscdParameters(**options, max_overlap=max_overlap)
+        report = nscd_step(scene, detector, params)
+        results[max_overlap] = report
+        squeezed = scene.candidates.impulse[:, 0].max()
+        assert squeezed == pytest.approx(1.0, rel=1e-6)  # the stress breaks no law: it stays
+    # The violation that sustains FINISHER_OVERLAP of max_overlap: ε Δt / β.
+    limit = FINISHER_OVERLAP * 0.1 * radius * params.overlap_correction / params.dt
+    gated, ungated = results[0.1 * radius], results[np.inf]
+    assert ungated.converged and ungated.violation > 10 * limit  # measured 0.0098 m/s, 20×
+    if budget > 1000:
+        assert gated.converged and gated.violation <= limit
+        assert gated.iterations > 10 * ungated.iterations
+    else:
+        assert not gated.converged and gated.iterations == budget
+
+
 def test_finisher_none_is_gauss_seidel_alone_bitwise(monkeypatch):
     """'none' never enters the finisher, whatever its other settings, and steps bitwise
     like 'none' without them."""

@@ -131,6 +131,14 @@ def test_installed_script_help_list_and_a_small_run(tmp_path):
     assert (out / "vtk" / "particles.pvd").exists() and (out / "steps.csv").exists()
     log = (out / "run.log").read_text()
     assert "stages: deposition on" in log and "punching: " in log and "at rest" in log
+    # The punch held on the thin bed: its arrival squeezes a chain between the punch and
+    # the floor. Before the finisher's law gate (dem/active_set.py, step 8) the stress it
+    # left there swamped the stopping rule, and the overlaps grew to 60 % of max_overlap
+    # (0.1 R_min); with it the deepest is 2.2 % (Gauss–Seidel alone: 2.2 %). The gate keeps
+    # the overlap its violation sustains within a tenth of max_overlap: so must the run.
+    steps = np.genfromtxt(out / "steps.csv", delimiter=",", names=True, dtype=None)
+    case = load_case(out / "case.toml")
+    assert steps["min_gap"].min() > -0.1 * case.mechanics.max_overlap * case.particles.radius_min
 
 
 def test_installed_script_reports_bad_input_without_traceback(tmp_path):

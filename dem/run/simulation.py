@@ -120,6 +120,7 @@ class Simulation:
             finisher=mechanics.finisher,
             finisher_sweeps=mechanics.finisher_sweeps,
             finisher_iterations=mechanics.finisher_iterations,
+            max_overlap=mechanics.max_overlap * case.particles.radius_min,
         )
         self.limits = guards.Limits.from_case(case)
         self.rest = guards.RestCriterion.from_case(case)
