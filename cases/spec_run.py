@@ -71,9 +71,10 @@ class MechanicsSpec:
     max_overlap: float = key(
         0.1, unit="-", check=positive,
         doc="blow-up: the run stops if two bodies overlap by more than this fraction of R_min;"
-        " with the finisher, a step's solve sweeps on while its law violation ε sustains more"
-        " than a tenth of that overlap (ε·Δt/overlap_correction; dem.nscd.FINISHER_OVERLAP),"
-        " and a step that cannot is unconverged",
+        " with the finisher, a step's last solve sweeps on while its law violation ε sustains"
+        " more than a tenth of that overlap (ε·Δt/overlap_correction) and exceeds a tenth of"
+        " gravity·dt (dem.nscd.FINISHER_OVERLAP, FINISHER_GRAVITY), and a step that cannot is"
+        " unconverged",
     )  # fmt: skip
     overlap_correction: float = key(
         0.05, unit="-", check=between(0.0, 1.0),

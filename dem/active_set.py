@@ -56,11 +56,12 @@ semismooth-Newton-like step solved by a Krylov method (:func:`solve`):
    and the floor — inflates the size without changing a velocity, so the change of the
    contacts still breaking the law vanishes in it. On test_cli's 60-sphere held-punch run
    the punch's arrival left 9.2 N of such stress; then every step "converged" in 1–2
-   sweeps with the law broken by up to 8.9·10⁻³ m/s, and the overlaps grew to 60 % of
-   ``max_overlap`` (Gauss–Seidel alone: 2.2 %). With the gate (``dem.nscd``'s limit: the
-   violation that sustains 10 % of ``max_overlap``) the run's deepest overlap was 2.2 %
-   too. The stress itself stays: it breaks no law (a jammed chain under a held rigid
-   punch carries any compression; the rigid model leaves it undetermined).
+   sweeps with the law broken by up to 8.9·10⁻³ m/s (90 % of g Δt), and the overlaps grew
+   to 60 % of ``max_overlap`` (Gauss–Seidel alone: 2.2 %). With the gate (``dem.nscd``'s
+   limit: the larger of the violation that sustains 10 % of ``max_overlap`` and 10 % of
+   g Δt) the run's deepest overlap was 8.1 %. The stress itself stays: it breaks no law (a
+   jammed chain under a held rigid punch carries any compression; the rigid model leaves
+   it undetermined).
 
 **The budget stays honest.** A CG iteration is one scatter and one gather over the
 contacts, about one sweep's memory traffic, and counts as one sweep against

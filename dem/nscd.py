@@ -95,6 +95,12 @@ RESERVE = 0.25
 #: A finisher's solve is not done while its law violation ε sustains more than this
 #: fraction of NscdParameters.max_overlap (ε Δt / β): it sweeps on (Gauss–Seidel alone).
 FINISHER_OVERLAP = 0.1
+#: ... and more than this fraction of the velocity gravity gives in a step, |g| Δt (what a
+#: solve must carry at least): Gauss–Seidel's own sweeps stop at about 1.5 % of it in a deep
+#: bed (docs/stress.md), a swamped solve left up to 90 % (the held punch of test_cli), and
+#: at large steps (Δt = 1e-2) the overlap bound alone asks for 0.05 % of it, which no
+#: budget buys (tests/stress' deposition at 1e-2 then blew up, every step at the cap).
+FINISHER_GRAVITY = 0.1
 #: A widened skin is this many times the step's travel: the table then covers the next
 #: step's travel too before the displacement rule (skin/2) rebuilds it.
 SKIN_MARGIN = 2.0
@@ -143,10 +149,11 @@ class NscdParameters:
     finisher_sweeps : Gauss–Seidel sweeps between two corrections, >= 1
     finisher_iterations : CG iterations a correction, at most, >= 1
     max_overlap : the overlap the run stops at [m] (``mechanics.max_overlap`` × R_min; inf:
-        none). With the finisher, a solve is not done while its law violation ε sustains
-        more than ``FINISHER_OVERLAP`` of it (ε Δt / β, the penetration bound above): it
-        sweeps on, Gauss–Seidel alone, and a step whose budget runs out first is
-        unconverged (dem/active_set.py, "the law's gate")
+        none). With the finisher, a step's last solve is not done while its law violation
+        ε sustains more than ``FINISHER_OVERLAP`` of it (ε Δt / β, the penetration bound
+        above) and exceeds ``FINISHER_GRAVITY`` |g| Δt: it sweeps on, Gauss–Seidel alone,
+        and a step whose budget runs out first is unconverged (dem/active_set.py, "the
+        law's gate")
     """
 
     dt: float
@@ -282,6 +289,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
                 scene, table, params, inv_mass, inv_inertia, punch_inv_mass, start_velocity,
                 start_spin, start_punch_velocity, punch_velocity.copy(),
                 params.max_iterations - iterations - (0 if continued else reserve),
+                continued or not reserve,
             )  # fmt: skip
             iterations += solution.iterations
             corrections += solution.corrections
@@ -289,7 +297,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
             sweep_cpu_time += solution.sweep_cpu_time
             travel = 2.0 * dt * _fastest(solution.velocity, solution.punch_velocity)
             redo = travel > detector.coverage and not last
-            settled = _converged(solution, params)
+            settled = _converged(solution, params, scene)
             if continued or redo or settled or not reserve or iterations >= params.max_iterations:
                 break
             # The reserve is not needed for a redetection: the same table, solved on from
@@ -326,7 +334,7 @@ def nscd_step(scene: Scene, detector: Detector, params: NscdParameters) -> StepR
     return StepReport(
         iterations=int(iterations),
         residual=solution.residual,
-        converged=_converged(solution, params),
+        converged=_converged(solution, params, scene),
         candidates=table.count,
         solved=int(np.count_nonzero(solved)),
         contacts=int(np.count_nonzero(impulse[:, 0] > 0.0)) if n_all else 0,
@@ -377,10 +385,14 @@ def _solve(
     start_punch_velocity: np.ndarray,
     punch_velocity: np.ndarray,
     budget: int,
+    gated: bool,
 ) -> _Solution:
     """Steps 4–6 of :func:`nscd_step` over ``table`` (at the middle configuration);
     ``punch_velocity`` is the punch's velocity of the step before the solve (updated in
-    place for a force-driven punch); at most ``budget`` sweeps over all active-set rounds."""
+    place for a force-driven punch); at most ``budget`` sweeps over all active-set rounds;
+    ``gated``: the finisher's law gate on its last round (a solve that a redetection may
+    follow is not gated: the redone one would undo what the sweeping-on bought, and it
+    would spend the budget the redone solve needs)."""
     dt = params.dt
     bodies = scene.bodies
     dim = scene.dim
@@ -448,13 +460,15 @@ def _solve(
             inv_inertia, punch_inv_mass, velocity, spin, punch_velocity, sub_impulse, sub_status,
         )  # fmt: skip
         # A round that may be followed by another keeps RESERVE of the budget left for it,
-        # and sweeps on with it when no contact is reached.
+        # and sweeps on with it when no contact is reached (with the finisher's law gate).
         reserve = int(RESERVE * (budget - iterations)) if rounds < MAX_ACTIVE_SET_ROUNDS else 0
         for continued in (False, True):
             wall, cpu = time.perf_counter(), time.process_time()
             allowed = budget - iterations - (0 if continued else reserve)
             if params.finisher != "none":
-                finished = _finish(sweep_arguments, allowed)
+                # The law's gate only on a solve no round follows: a round's sweeps on
+                # the grown set would undo the sweeping-on it bought.
+                finished = _finish(sweep_arguments, allowed, gated and (continued or not reserve))
                 sweeps, residual = finished.sweeps + finished.corrections, finished.residual
                 corrections += finished.corrections
             else:
@@ -471,7 +485,7 @@ def _solve(
             reached = ~solved & (table.gap + dt * end_u_n <= 0.0)
             met = residual <= params.tolerance and (
                 params.finisher == "none"
-                or -np.min(end_u_n[rows] + shift[rows]) <= _violation_limit(params)
+                or -np.min(end_u_n[rows] + shift[rows]) <= _violation_limit(params, scene)
             )
             if continued or reached.any() or met or not reserve:
                 break
@@ -501,10 +515,10 @@ def _solve(
     )  # fmt: skip
 
 
-def _finish(sweep_arguments: tuple, budget: int) -> active_set.Finished:
+def _finish(sweep_arguments: tuple, budget: int, gated: bool) -> active_set.Finished:
     """The solve's sweeps in chunks with the active-set corrections between them
     (:func:`dem.active_set.solve`) over the rows of ``sweep_arguments`` (:func:`_sweeps`'
-    arguments but the budget)."""
+    arguments but the budget), ``gated``: with the law's gate (:func:`_violation_limit`)."""
     (params, scene, _, rows, arguments, w_n, w_t, shift, friction, inv_mass, inv_inertia,
      punch_inv_mass, velocity, spin, punch_velocity, sub_impulse, sub_status) = sweep_arguments  # fmt: skip
     kind, candidate, antagonist, frame = arguments
@@ -517,24 +531,26 @@ def _finish(sweep_arguments: tuple, budget: int) -> active_set.Finished:
     return active_set.solve(
         lambda chunk, tolerance: _sweeps(*sweep_arguments, chunk, tolerance), problem,
         params.tolerance, budget, params.finisher_sweeps, params.finisher_iterations,
-        _violation_limit(params),
+        _violation_limit(params, scene) if gated else np.inf,
     )  # fmt: skip
 
 
-def _converged(solution: _Solution, params: NscdParameters) -> bool:
+def _converged(solution: _Solution, params: NscdParameters, scene: Scene) -> bool:
     """The step's verdict: the change rule met, no contact pending, and with the finisher
     the law's gate (:func:`_violation_limit`)."""
     if not solution.residual <= params.tolerance or solution.pending:
         return False
-    return params.finisher == "none" or solution.violation <= _violation_limit(params)
+    return params.finisher == "none" or solution.violation <= _violation_limit(params, scene)
 
 
-def _violation_limit(params: NscdParameters) -> float:
-    """The law violation [m/s] beyond which a finisher's solve is not done: the one that
-    sustains ``FINISHER_OVERLAP`` of ``max_overlap`` (ε Δt / β; inf without either)."""
+def _violation_limit(params: NscdParameters, scene: Scene) -> float:
+    """The law violation [m/s] beyond which a finisher's solve is not done: the larger of
+    the one that sustains ``FINISHER_OVERLAP`` of ``max_overlap`` (ε Δt / β) and
+    ``FINISHER_GRAVITY`` |g| Δt; inf without overlap correction or ``max_overlap``."""
     if not params.overlap_correction > 0 or not np.isfinite(params.max_overlap):
         return np.inf
-    return FINISHER_OVERLAP * params.max_overlap * params.overlap_correction / params.dt
+    overlap = FINISHER_OVERLAP * params.max_overlap * params.overlap_correction / params.dt
+    return max(overlap, FINISHER_GRAVITY * float(np.linalg.norm(scene.gravity)) * params.dt)
 
 
 def _sweeps(

@@ -245,10 +245,10 @@ def test_the_finisher_is_not_done_while_the_law_is_broken(budget):
     of a column whose weight (3e-7 N·s a sphere) is not yet carried: the first sweep changes
     the impulses by ~1e-6 of their size, so the change rule (1e-4) calls it converged, the
     column falling into itself at ~g·Δt. With the gate the finisher sweeps on until the
-    violation sustains at most FINISHER_OVERLAP of max_overlap, or, on a budget too small
+    violation is within its limit (dem.nscd._violation_limit), or, on a budget too small
     for that, reports the step unconverged. Without the gate (max_overlap inf) the same
     step ends broken and "converged": the test's twin that shows the gate is what acts."""
-    from dem.nscd import FINISHER_OVERLAP
+    from dem.nscd import FINISHER_GRAVITY, FINISHER_OVERLAP
 
     radius = 1e-3
     options = {
@@ -265,10 +265,12 @@ def test_the_finisher_is_not_done_while_the_law_is_broken(budget):
         results[max_overlap] = report
         squeezed = scene.candidates.impulse[:, 0].max()
         assert squeezed == pytest.approx(1.0, rel=1e-6)  # the stress breaks no law: it stays
-    # The violation that sustains FINISHER_OVERLAP of max_overlap: ε Δt / β.
-    limit = FINISHER_OVERLAP * 0.1 * radius * params.overlap_correction / params.dt
+    # The larger of the violation that sustains FINISHER_OVERLAP of max_overlap (ε Δt / β:
+    # 5e-4 m/s) and FINISHER_GRAVITY g Δt (9.8e-4 m/s).
+    overlap = FINISHER_OVERLAP * 0.1 * radius * params.overlap_correction / params.dt
+    limit = max(overlap, FINISHER_GRAVITY * G * params.dt)
     gated, ungated = results[0.1 * radius], results[np.inf]
-    assert ungated.converged and ungated.violation > 10 * limit  # measured 0.0098 m/s, 20×
+    assert ungated.converged and ungated.violation > 5 * limit  # measured 0.0098 m/s, 10×
     if budget > 1000:
         assert gated.converged and gated.violation <= limit
         assert gated.iterations > 10 * ungated.iterations

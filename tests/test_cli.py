@@ -18,6 +18,7 @@ from coupling.cli import main
 from dem.build import build_scene
 from dem.errors import EXIT_INPUT_ERROR
 from dem.io.state import read_state, write_state
+from dem.nscd import FINISHER_GRAVITY, FINISHER_OVERLAP
 
 FLAGSHIP = str(CASES_DIR / "punch_2d.toml")
 # A thin bed of 60 particles jams under an indenting rigid punch: the smoke run only touches it.
@@ -134,11 +135,18 @@ def test_installed_script_help_list_and_a_small_run(tmp_path):
     # The punch held on the thin bed: its arrival squeezes a chain between the punch and
     # the floor. Before the finisher's law gate (dem/active_set.py, step 8) the stress it
     # left there swamped the stopping rule, and the overlaps grew to 60 % of max_overlap
-    # (0.1 R_min); with it the deepest is 2.2 % (Gauss–Seidel alone: 2.2 %). The gate keeps
-    # the overlap its violation sustains within a tenth of max_overlap: so must the run.
+    # (6.0e-5 m); with it the deepest is 8.1e-6 m (Gauss–Seidel alone: 2.2e-6 m). The gate
+    # keeps the violation ε within the larger of two limits, so the overlap it sustains,
+    # ε·Δt/β, within the larger of FINISHER_OVERLAP × max_overlap and
+    # FINISHER_GRAVITY·g·Δt²/β (1.96e-5 m here): so must the run's deepest overlap.
     steps = np.genfromtxt(out / "steps.csv", delimiter=",", names=True, dtype=None)
     case = load_case(out / "case.toml")
-    assert steps["min_gap"].min() > -0.1 * case.mechanics.max_overlap * case.particles.radius_min
+    mechanics = case.mechanics
+    sustained = max(
+        FINISHER_OVERLAP * mechanics.max_overlap * case.particles.radius_min,
+        FINISHER_GRAVITY * mechanics.gravity * mechanics.dt**2 / mechanics.overlap_correction,
+    )
+    assert steps["min_gap"].min() > -sustained
 
 
 def test_installed_script_reports_bad_input_without_traceback(tmp_path):

@@ -33,7 +33,7 @@ from cases import CASES_DIR, load_case
 from dem._kernels import detection as detection_kernels
 from dem.build import build_scene
 from dem.detection import Detector
-from dem.nscd import FINISHER_OVERLAP, NscdParameters
+from dem.nscd import FINISHER_GRAVITY, FINISHER_OVERLAP, NscdParameters
 from dem.packing import loose_packing
 from dem.rundir import RunDirectory
 
@@ -129,11 +129,11 @@ def check_run(recorder, case, error, margins=None, drive_work=0.0):
     uncounted = int(error is not None and not reports[-1].converged)
     assert unconverged == counted + uncounted
     # Converged: the residual within the tolerance, nothing pending, and with the finisher
-    # the law's violation within its gate (the one that sustains FINISHER_OVERLAP of
-    # max_overlap, ε·Δt/β).
+    # the law's violation within its gate (the larger of the one that sustains
+    # FINISHER_OVERLAP of max_overlap, ε·Δt/β, and FINISHER_GRAVITY·g·Δt).
     gate = np.inf
     if mechanics.finisher != "none" and beta > 0:
-        gate = FINISHER_OVERLAP * limit * beta / dt
+        gate = max(FINISHER_OVERLAP * limit * beta / dt, FINISHER_GRAVITY * mechanics.gravity * dt)
     for report in reports:
         assert report.converged == (
             report.residual <= mechanics.tolerance and not report.pending
@@ -325,28 +325,21 @@ def test_deposition_with_a_radius_ratio_of_ten(margins):
 
 
 @pytest.mark.parametrize("finisher", ["none", "active_set"])
-def test_large_steps_on_the_jammed_flagship_bed_are_stopped_or_reported(finisher, margins):
-    # Δt = 1e-2 s on the committed bed of 1000 grains under the punch. Gauss–Seidel alone:
-    # its violation stays near 1.5 % of g·Δt (the sweeps stop on the impulses' change), so
-    # the persistent overlap ε·Δt/β ≈ 0.3 g Δt² = 0.3 mm exceeds mechanics.max_overlap
-    # (0.1 mm): the run stops with a RunError naming it, before any state goes bad. With the
-    # finisher (the default) its law gate sweeps on while the violation sustains more than
-    # FINISHER_OVERLAP of max_overlap (5e-5 m/s here): most steps cannot within the budget
-    # and are counted unconverged (35 of the 50 measured), and the overlaps stay below
-    # max_overlap (28 % of it measured): reported, not stopped.
+def test_large_steps_on_the_jammed_flagship_bed_are_stopped_by_the_blow_up_check(finisher, margins):
+    # Δt = 1e-2 s on the committed bed of 1000 grains under the punch: Gauss–Seidel's
+    # violation stays near 1.5 % of g·Δt (the sweeps stop on the impulses' change), so the
+    # persistent overlap ε·Δt/β ≈ 0.3 g Δt² = 0.3 mm exceeds mechanics.max_overlap (0.1 mm):
+    # the run stops with a RunError naming it, before any state goes bad. So with the
+    # finisher: its law gate asks for no less than FINISHER_GRAVITY·g·Δt (9.8e-3 m/s here),
+    # and with a gate from the overlap alone (5e-5 m/s) the deposition of tests/stress at
+    # this step blew up instead, every step at the cap.
     case = small_case(
         "mechanics.dt=1e-2", "run.duration=0.5", f"mechanics.finisher={finisher}", packed=True
     )
     recorder = RecordingSimulation(case)
     error = recorder.run()
-    if finisher == "none":
-        assert error is not None and "mechanics.max_overlap" in str(error)
-    else:
-        assert error is None
+    assert error is not None and "mechanics.max_overlap" in str(error)
     figures = check_run(recorder, case, error, margins)
-    if finisher != "none":
-        assert figures["unconverged"] > 0  # the gate's verdict: counted and warned
-        assert figures["largest_overlap"] < figures["max_overlap"]
     # The overlap grew as the bound says, by at most ε·Δt a step (never a jump).
     gaps = np.array([report.min_gap for report in recorder.phase_reports()])
     deepening = np.diff(np.minimum(gaps, 0.0))
