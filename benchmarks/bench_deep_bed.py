@@ -76,6 +76,8 @@ VARIANTS = {
     "upward+symmetric+omega 1.3": {"sweep_order": "upward", "symmetric": True, "relaxation": 1.3},
     "parallel": {"parallel": True},
     "upward+parallel": {"sweep_order": "upward", "parallel": True},
+    "tolerance 1.5e-4": {"tolerance": 1.5e-4},
+    "tolerance 2e-4": {"tolerance": 2e-4},
     "tolerance 3e-4": {"tolerance": 3e-4},
     "symmetric, tolerance 3e-4": {"symmetric": True, "tolerance": 3e-4},
     # The active-set finisher (dem/active_set.py): k Gauss–Seidel sweeps between
@@ -371,6 +373,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lockstep", action="store_true",
                         help="every variant solves every step from the first variant's state "
                              "(instead of depositing its own bed)")  # fmt: skip
+    parser.add_argument("--own-states", action="store_true",
+                        help="each variant's accuracy from states of its own deposition (at "
+                             "the first variant's dearest steps), not the first variant's: "
+                             "the fair check across tolerances")  # fmt: skip
     parser.add_argument("--progress", type=int, default=0, help="print every this many steps")
     args = parser.parse_args(argv)
     builder, steps = SCENES[args.scene]
@@ -411,8 +417,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, overrides in variants.items():
         if not args.lockstep:
             runs[name] = deposit(
-                case, parameters_of(case, **overrides), steps, keep if not runs else (),
-                args.progress,
+                case, parameters_of(case, **overrides), steps,
+                keep if not runs or args.own_states else (), args.progress,
             )  # fmt: skip
         run = runs[name]
         sweeps = run["iterations"]
@@ -437,7 +443,15 @@ def main(argv: list[str] | None = None) -> int:
     dearest = sorted(first["states"], key=lambda k: -first["iterations"][k])[: args.samples]
     keep = sorted(dearest)
     states = {k: first["states"][k] for k in keep}
-    errors = accuracy(states, case, variants)
+    if args.own_states and not args.lockstep:
+        errors = {}
+        for name, overrides in variants.items():
+            own = {k: runs[name]["states"][k] for k in keep}
+            checked = accuracy(own, case, {name: overrides})
+            errors[name] = checked[name]
+            errors.setdefault("reference sweeps", []).extend(checked["reference sweeps"])
+    else:
+        errors = accuracy(states, case, variants)
     for row in rows:
         worst, rms, sweeps, median, trimmed = errors[row["variant"]]
         row["1-step error max [R]"] = worst
@@ -463,9 +477,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         + f"Cap {cap} sweeps a step (all solves of a step together; "
         f"a CG iteration of the finisher counts as one: sweeps = GS + CG). "
-        f"Accuracy: one step from the first variant's states before steps {keep} (the dearest "
-        f"of every tenth), against "
-        f"tolerance {REFERENCE_TOLERANCE:g} (reference sweeps {errors['reference sweeps']}).",
+        + (
+            f"Accuracy: one step from each variant's own states before steps {keep} (the first "
+            f"variant's dearest of every tenth; the trimmed rms below each variant's own 99th "
+            f"percentile), against "
+            if args.own_states and not args.lockstep
+            else f"Accuracy: one step from the first variant's states before steps {keep} (the "
+            f"dearest of every tenth), against "
+        )
+        + f"tolerance {REFERENCE_TOLERANCE:g} (reference sweeps {errors['reference sweeps']}).",
         "",
     ]
     text = "\n".join(header + [table, ""])
