@@ -103,7 +103,7 @@ VARIANTS = {
             (40, 10),
         )
     },  # fmt: skip
-    # ... and without the law's violation gate (dem.nscd.FINISHER_OVERLAP).
+    # ... and without the law's violation gate (dem.active_set.FINISHER_OVERLAP).
     "active_set k20 m10, ungated": {
         "finisher": "active_set",
         "finisher_sweeps": 20,

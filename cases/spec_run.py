@@ -73,7 +73,7 @@ class MechanicsSpec:
         doc="blow-up: the run stops if two bodies overlap by more than this fraction of R_min;"
         " with the finisher, a step's last solve sweeps on while its law violation ε sustains"
         " more than a tenth of that overlap (ε·Δt/overlap_correction) and exceeds a tenth of"
-        " gravity·dt (dem.nscd.FINISHER_OVERLAP, FINISHER_GRAVITY), and a step that cannot is"
+        " gravity·dt (dem.active_set.FINISHER_OVERLAP, FINISHER_GRAVITY), and a step that cannot is"
         " unconverged",
     )  # fmt: skip
     overlap_correction: float = key(

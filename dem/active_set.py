@@ -57,11 +57,11 @@ semismooth-Newton-like step solved by a Krylov method (:func:`solve`):
    contacts still breaking the law vanishes in it. On test_cli's 60-sphere held-punch run
    the punch's arrival left 9.2 N of such stress; then every step "converged" in 1–2
    sweeps with the law broken by up to 8.9·10⁻³ m/s (90 % of g Δt), and the overlaps grew
-   to 60 % of ``max_overlap`` (Gauss–Seidel alone: 2.2 %). With the gate (``dem.nscd``'s
-   limit: the larger of the violation that sustains 10 % of ``max_overlap`` and 10 % of
-   g Δt) the run's deepest overlap was 8.1 %. The stress itself stays: it breaks no law (a
-   jammed chain under a held rigid punch carries any compression; the rigid model leaves
-   it undetermined).
+   to 60 % of ``max_overlap`` (Gauss–Seidel alone: 2.2 %). With the gate
+   (:func:`violation_limit`: the larger of the violation that sustains 10 % of
+   ``max_overlap`` and 10 % of g Δt) the run's deepest overlap was 8.1 %. The stress itself
+   stays: it breaks no law (a jammed chain under a held rigid punch carries any
+   compression; the rigid model leaves it undetermined).
 
 **The budget stays honest.** A CG iteration is one scatter and one gather over the
 contacts, about one sweep's memory traffic, and counts as one sweep against
@@ -84,11 +84,14 @@ __all__ = [
     "CG_TOLERANCE",
     "FACE_ROUNDS",
     "FINISHERS",
+    "FINISHER_GRAVITY",
+    "FINISHER_OVERLAP",
     "PASSES_A_CORRECTION",
     "TRUST",
     "FaceProblem",
     "Finished",
     "solve",
+    "violation_limit",
     "warm_up",
 ]
 
@@ -108,6 +111,15 @@ FACE_ROUNDS = 3
 #: A correction's step is scaled down to at most this multiple of the face's impulses (in
 #: the norm of the Delassus diagonal D, ‖P δ‖_D ≤ TRUST ‖P r‖_D; step 5 of the docstring).
 TRUST = 1.0
+#: A finisher's solve is not done while its law violation ε sustains more than this
+#: fraction of the run's max_overlap (ε Δt / β): it sweeps on (Gauss–Seidel alone).
+FINISHER_OVERLAP = 0.1
+#: ... and more than this fraction of the velocity gravity gives in a step, |g| Δt (what a
+#: solve must carry at least): Gauss–Seidel's own sweeps stop at about 1.5 % of it in a deep
+#: bed (docs/stress.md), a swamped solve left up to 90 % (the held punch of test_cli), and
+#: at large steps (Δt = 1e-2) the overlap bound alone asks for 0.05 % of it, which no
+#: budget buys (tests/stress' deposition at 1e-2 then blew up, every step at the cap).
+FINISHER_GRAVITY = 0.1
 
 
 @dataclass
@@ -190,6 +202,19 @@ def _gate(
         done, change = sweep(min(chunk, budget - spent), 0.0)
         spent += done
     return spent, change
+
+
+def violation_limit(
+    max_overlap: float, overlap_correction: float, dt: float, gravity: float
+) -> float:
+    """The law violation [m/s] beyond which a finisher's last solve is not done (step 8): the
+    larger of the one that sustains ``FINISHER_OVERLAP`` of ``max_overlap`` [m] (ε Δt / β,
+    β = ``overlap_correction``) and ``FINISHER_GRAVITY`` ``gravity`` Δt [m/s² · s]; inf
+    without overlap correction or ``max_overlap``."""
+    if not overlap_correction > 0 or not np.isfinite(max_overlap):
+        return np.inf
+    overlap = FINISHER_OVERLAP * max_overlap * overlap_correction / dt
+    return max(overlap, FINISHER_GRAVITY * gravity * dt)
 
 
 def solve(

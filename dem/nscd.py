@@ -92,15 +92,6 @@ MAX_DETECTION_ROUNDS = 3
 #: into a wall). A quarter is a choice, not a tuned value: it changes only solves that
 #: would spend more than three quarters of what is left (none on the smoke baseline).
 RESERVE = 0.25
-#: A finisher's solve is not done while its law violation ε sustains more than this
-#: fraction of NscdParameters.max_overlap (ε Δt / β): it sweeps on (Gauss–Seidel alone).
-FINISHER_OVERLAP = 0.1
-#: ... and more than this fraction of the velocity gravity gives in a step, |g| Δt (what a
-#: solve must carry at least): Gauss–Seidel's own sweeps stop at about 1.5 % of it in a deep
-#: bed (docs/stress.md), a swamped solve left up to 90 % (the held punch of test_cli), and
-#: at large steps (Δt = 1e-2) the overlap bound alone asks for 0.05 % of it, which no
-#: budget buys (tests/stress' deposition at 1e-2 then blew up, every step at the cap).
-FINISHER_GRAVITY = 0.1
 #: A widened skin is this many times the step's travel: the table then covers the next
 #: step's travel too before the displacement rule (skin/2) rebuilds it.
 SKIN_MARGIN = 2.0
@@ -150,8 +141,8 @@ class NscdParameters:
     finisher_iterations : CG iterations a correction, at most, >= 1
     max_overlap : the overlap the run stops at [m] (``mechanics.max_overlap`` × R_min; inf:
         none). With the finisher, a step's last solve is not done while its law violation
-        ε sustains more than ``FINISHER_OVERLAP`` of it (ε Δt / β, the penetration bound
-        above) and exceeds ``FINISHER_GRAVITY`` |g| Δt: it sweeps on, Gauss–Seidel alone,
+        ε sustains more than ``active_set.FINISHER_OVERLAP`` of it (ε Δt / β, the penetration
+        bound above) and exceeds ``active_set.FINISHER_GRAVITY`` |g| Δt: it sweeps on, Gauss–Seidel alone,
         and a step whose budget runs out first is unconverged (dem/active_set.py, "the
         law's gate")
     """
@@ -544,13 +535,13 @@ def _converged(solution: _Solution, params: NscdParameters, scene: Scene) -> boo
 
 
 def _violation_limit(params: NscdParameters, scene: Scene) -> float:
-    """The law violation [m/s] beyond which a finisher's solve is not done: the larger of
-    the one that sustains ``FINISHER_OVERLAP`` of ``max_overlap`` (ε Δt / β) and
-    ``FINISHER_GRAVITY`` |g| Δt; inf without overlap correction or ``max_overlap``."""
-    if not params.overlap_correction > 0 or not np.isfinite(params.max_overlap):
-        return np.inf
-    overlap = FINISHER_OVERLAP * params.max_overlap * params.overlap_correction / params.dt
-    return max(overlap, FINISHER_GRAVITY * float(np.linalg.norm(scene.gravity)) * params.dt)
+    """The finisher's law gate of this step (:func:`dem.active_set.violation_limit`) [m/s]."""
+    return active_set.violation_limit(
+        params.max_overlap,
+        params.overlap_correction,
+        params.dt,
+        float(np.linalg.norm(scene.gravity)),
+    )
 
 
 def _sweeps(

@@ -245,10 +245,10 @@ def test_the_finisher_is_not_done_while_the_law_is_broken(budget):
     of a column whose weight (3e-7 N·s a sphere) is not yet carried: the first sweep changes
     the impulses by ~1e-6 of their size, so the change rule (1e-4) calls it converged, the
     column falling into itself at ~g·Δt. With the gate the finisher sweeps on until the
-    violation is within its limit (dem.nscd._violation_limit), or, on a budget too small
+    violation is within its limit (dem.active_set.violation_limit), or, on a budget too small
     for that, reports the step unconverged. Without the gate (max_overlap inf) the same
     step ends broken and "converged": the test's twin that shows the gate is what acts."""
-    from dem.nscd import FINISHER_GRAVITY, FINISHER_OVERLAP
+    from dem.active_set import FINISHER_GRAVITY, FINISHER_OVERLAP
 
     radius = 1e-3
     options = {

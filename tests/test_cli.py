@@ -15,10 +15,10 @@ import pytest
 
 from cases import CASES_DIR, load_case
 from coupling.cli import main
+from dem.active_set import FINISHER_GRAVITY, FINISHER_OVERLAP
 from dem.build import build_scene
 from dem.errors import EXIT_INPUT_ERROR
 from dem.io.state import read_state, write_state
-from dem.nscd import FINISHER_GRAVITY, FINISHER_OVERLAP
 
 FLAGSHIP = str(CASES_DIR / "punch_2d.toml")
 # A thin bed of 60 particles jams under an indenting rigid punch: the smoke run only touches it.

@@ -31,9 +31,10 @@ from mechanics_scenes import (
 
 from cases import CASES_DIR, load_case
 from dem._kernels import detection as detection_kernels
+from dem.active_set import FINISHER_GRAVITY, FINISHER_OVERLAP
 from dem.build import build_scene
 from dem.detection import Detector
-from dem.nscd import FINISHER_GRAVITY, FINISHER_OVERLAP, NscdParameters
+from dem.nscd import NscdParameters
 from dem.packing import loose_packing
 from dem.rundir import RunDirectory
 
