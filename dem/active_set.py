@@ -46,18 +46,17 @@ semismooth-Newton-like step solved by a Krylov method (:func:`solve`):
    residual, 0.4 % kept, 801; kept always, 297–347, against Gauss–Seidel's 608).
 7. Repeat until the sweeps converge or the step's budget is spent.
 8. **The law's gate.** Converged sweeps are not the end while the law is broken by more
-   than ``violation_limit`` (ε = max(0, −(u_n + s)) over the contacts, one gather pass,
+   than ``law_limit`` (ε = max(0, −(u_n + s)) over the contacts, one gather pass,
    counted as a sweep): Gauss–Seidel alone sweeps on in chunks of ``chunk`` (without the
    change rule, which cannot see it) until ε is within the limit or the budget is spent
    (the step is then unconverged: ``dem.nscd`` judges the final violation). Why: the
    stopping rule judges the change of the impulses relative to their size, and a
-   self-equilibrated stress —
-   one that corrections put on a chain the bodies cannot relieve, between a held punch
-   and the floor — inflates the size without changing a velocity, so the change of the
-   contacts still breaking the law vanishes in it. On test_cli's 60-sphere held-punch run
-   the punch's arrival left 9.2 N of such stress; then every step "converged" in 1–2
-   sweeps with the law broken by up to 8.9·10⁻³ m/s (90 % of g Δt), and the overlaps grew
-   to 60 % of ``max_overlap`` (Gauss–Seidel alone: 2.2 %). With the gate
+   self-equilibrated stress — one that corrections put on a chain the bodies cannot
+   relieve, between a held punch and the floor — inflates the size without changing a
+   velocity, so the change of the contacts still breaking the law vanishes in it. On
+   test_cli's 60-sphere held-punch run the punch's arrival left 9.2 N of such stress; then
+   every step "converged" in 1–2 sweeps with the law broken by up to 8.9·10⁻³ m/s (90 % of
+   g Δt), and the overlaps grew to 60 % of ``max_overlap`` (Gauss–Seidel alone: 2.2 %). With the gate
    (:func:`violation_limit`: the larger of the violation that sustains 10 % of
    ``max_overlap`` and 10 % of g Δt) the run's deepest overlap was 8.1 %. The stress itself
    stays: it breaks no law (a jammed chain under a held rigid punch carries any
@@ -111,7 +110,7 @@ FACE_ROUNDS = 3
 #: A correction's step is scaled down to at most this multiple of the face's impulses (in
 #: the norm of the Delassus diagonal D, ‖P δ‖_D ≤ TRUST ‖P r‖_D; step 5 of the docstring).
 TRUST = 1.0
-#: A finisher's solve is not done while its law violation ε sustains more than this
+#: A finisher's last solve is not done while its law violation ε sustains more than this
 #: fraction of the run's max_overlap (ε Δt / β): it sweeps on (Gauss–Seidel alone).
 FINISHER_OVERLAP = 0.1
 #: ... and more than this fraction of the velocity gravity gives in a step, |g| Δt (what a
@@ -224,12 +223,13 @@ def solve(
     budget: int,
     chunk: int,
     iterations: int,
-    violation_limit: float = np.inf,
+    law_limit: float = np.inf,
 ) -> Finished:
     """Gauss–Seidel in chunks of ``chunk`` sweeps (``sweep(budget, tolerance) -> (sweeps,
     change)``, stopping at a change ≤ ``tolerance``), each unconverged chunk followed by an
     active-set correction of at most ``iterations`` CG products, and once the sweeps
-    converge, the law's gate at ``violation_limit`` [m/s] (inf: none) (module docstring),
+    converge, the law's gate at ``law_limit`` [m/s] (inf: none; :func:`violation_limit`)
+    (module docstring),
     within ``budget`` sweep-equivalents in all."""
     sweeps = corrections = tried = kept = 0
     work = None
@@ -257,8 +257,8 @@ def solve(
                 done, residual = sweep(left, tolerance)
                 sweeps += done
                 left -= done
-            if residual <= tolerance and np.isfinite(violation_limit):
-                done, residual = _gate(sweep, problem, work, violation_limit, chunk, left, residual)
+            if residual <= tolerance and np.isfinite(law_limit):
+                done, residual = _gate(sweep, problem, work, law_limit, chunk, left, residual)
                 sweeps += done
                 if residual > tolerance and left - done > 0:
                     done, residual = sweep(left - done, tolerance)
