@@ -248,8 +248,6 @@ def test_the_finisher_is_not_done_while_the_law_is_broken(budget):
     violation is within its limit (dem.active_set.violation_limit), or, on a budget too small
     for that, reports the step unconverged. Without the gate (max_overlap inf) the same
     step ends broken and "converged": the test's twin that shows the gate is what acts."""
-    from dem.active_set import FINISHER_GRAVITY, FINISHER_OVERLAP
-
     radius = 1e-3
     options = {
         "dt": 1e-3,
@@ -267,8 +265,8 @@ def test_the_finisher_is_not_done_while_the_law_is_broken(budget):
         assert squeezed == pytest.approx(1.0, rel=1e-6)  # the stress breaks no law: it stays
     # The larger of the violation that sustains FINISHER_OVERLAP of max_overlap (ε Δt / β:
     # 5e-4 m/s) and FINISHER_GRAVITY g Δt (9.8e-4 m/s).
-    overlap = FINISHER_OVERLAP * 0.1 * radius * params.overlap_correction / params.dt
-    limit = max(overlap, FINISHER_GRAVITY * G * params.dt)
+    overlap = active_set.FINISHER_OVERLAP * 0.1 * radius * params.overlap_correction / params.dt
+    limit = max(overlap, active_set.FINISHER_GRAVITY * G * params.dt)
     gated, ungated = results[0.1 * radius], results[np.inf]
     assert ungated.converged and ungated.violation > 5 * limit  # measured 0.0098 m/s, 10×
     if budget > 1000:
